@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The README's test command: bootstrap .venv, lint, run the test suite.
+# Extra arguments go to pytest (e.g. `scripts/test.sh -k trim`, `scripts/test.sh --runslow`).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$root/scripts/bootstrap.sh"
+cd "$root"
+.venv/bin/python -m ruff check sitl autopilot groundstation tests scripts
+exec .venv/bin/python -m pytest "$@"
