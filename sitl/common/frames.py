@@ -44,13 +44,17 @@ def dcm_ned_to_body(phi_rad: float, theta_rad: float, psi_rad: float) -> tuple[t
     )
 
 
-def ned_to_body(v_ned: tuple[float, float, float], phi_rad: float, theta_rad: float, psi_rad: float) -> tuple[float, float, float]:
+def ned_to_body(
+    v_ned: tuple[float, float, float], phi_rad: float, theta_rad: float, psi_rad: float
+) -> tuple[float, float, float]:
     """Rotate an NED vector into body axes."""
     m = dcm_ned_to_body(phi_rad, theta_rad, psi_rad)
     return tuple(m[i][0] * v_ned[0] + m[i][1] * v_ned[1] + m[i][2] * v_ned[2] for i in range(3))  # type: ignore[return-value]
 
 
-def body_to_ned(v_body: tuple[float, float, float], phi_rad: float, theta_rad: float, psi_rad: float) -> tuple[float, float, float]:
+def body_to_ned(
+    v_body: tuple[float, float, float], phi_rad: float, theta_rad: float, psi_rad: float
+) -> tuple[float, float, float]:
     """Rotate a body-axis vector into NED (L_BI transposed)."""
     m = dcm_ned_to_body(phi_rad, theta_rad, psi_rad)
     return tuple(m[0][i] * v_body[0] + m[1][i] * v_body[1] + m[2][i] * v_body[2] for i in range(3))  # type: ignore[return-value]
