@@ -76,8 +76,8 @@ class ModelOptions:
     gyro_kd: float = 0.0
     #: rotor speed below which the rotors produce no aerodynamic load (rad/s)
     omega_aero_min: float = 5.0
-    #: engine torque = P / max(Omega, fraction * Omega_nom): finite torque at low rpm
-    engine_min_omega_fraction: float = 0.3
+    #: engine torque = P / max(Omega, fraction * Omega_nom): finite torque (15 N m) at low rpm
+    engine_min_omega_fraction: float = 0.8
     #: rotor speed derivative: sign of the body yaw acceleration term in (2.48).
     #: -1: the rotor keeps its inertial speed when the fuselage yaws (our physical choice;
     #: the OCR prints +r_dot but drops minus signs); +1: as printed.

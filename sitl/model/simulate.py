@@ -21,8 +21,8 @@ import numpy as np
 from scipy.linalg import expm
 
 from .actuators import servo_channels
-from .state import N_STATES, SERVO0
-from .xcell import N_AIRFRAME, XCellModel
+from .state import SERVO0
+from .xcell import XCellModel
 
 
 def _zoh(wn2: float, tzw: float, pole: float, ratio: float, lead_lag: bool, h: float):
@@ -55,11 +55,21 @@ class Stepper:
         self.model = model
         self.h_s = h_s
         o = model.options
-        self._step = _build_step(model, h_s, o.gyro_kp, o.gyro_ki, o.gyro_kd, o.s_tr)
+        self._step, self._consts = _build_step(model, h_s, o.gyro_kp, o.gyro_ki, o.gyro_kd, o.s_tr)
 
     def step(self, x: Sequence[float], cmd: Sequence[float], wind_ned: Sequence[float],
-             out: list | None = None) -> list[float]:
-        return self._step(x, cmd, wind_ned, out)
+             out: list | None = None, k1: list | None = None) -> list[float]:
+        """State after one step. ``k1``: the airframe derivative at ``x`` from
+        :meth:`derivative` with the same engine command and wind (saves one evaluation; the
+        result is bit-identical)."""
+        return self._step(x, cmd, wind_ned, out, k1)
+
+    def derivative(self, x: Sequence[float], engine_cmd: float, wind_ned: Sequence[float],
+                   out: list | None = None) -> list[float]:
+        """Airframe derivative at ``x`` with the servos where the state has them (the loads in
+        ``out`` -- e.g. the specific force for the IMU -- do not depend on the next command)."""
+        d = _positions_now(x, self._consts)
+        return self.model.airframe(x, d[0], d[1], d[2], d[3], engine_cmd, wind_ned, out)
 
 
 def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float, s_tr: float):
@@ -74,8 +84,6 @@ def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float,
     gyro = (gkp != 0.0) or (gki != 0.0) or (gkd != 0.0)
     h2 = 0.5 * h
     h6 = h / 6.0
-    n_af = N_AIRFRAME
-    n = N_STATES
 
     def servo_update(x, cmds):
         """(positions at t, t+h/2, t+h, new servo states) for the 4 channels."""
@@ -120,15 +128,13 @@ def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float,
             i += 3
         return p0, pm, p1, new
 
-    def step(x, cmd, wind, out=None):
+    def step(x, cmd, wind, out=None, k1=None):
         eng = cmd[4]
-        # stage 1 at the start: positions from the current servo states
-        p0 = [0.0] * 4
-        k1 = None
         if gyro:
             # the gyro needs r_dot at the start of the step: evaluate k1 first
-            d0 = _positions_now(x, consts)
-            k1 = airframe(x, d0[0], d0[1], d0[2], d0[3], eng, wind, out)
+            if k1 is None:
+                d0 = _positions_now(x, consts)
+                k1 = airframe(x, d0[0], d0[1], d0[2], d0[3], eng, wind, out)
             ped = cmd[3] + s_tr * (gkp * x[8] + gki * x[16] + gkd * k1[8])
             cmds = (cmd[0], cmd[1], cmd[2], ped)
         else:
@@ -146,8 +152,7 @@ def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float,
         xn += servo_new
         return xn
 
-    del n, n_af
-    return step
+    return step, consts
 
 
 def _positions_now(x, consts):
