@@ -1,0 +1,143 @@
+"""Gain-scheduled LQR velocity/attitude controller with integral action and anti-windup.
+
+Inputs each call (400 Hz): the navigation solution (body velocity, Euler angles, body rates),
+the velocity reference in NED and the yaw reference. Output: the four blade-pitch commands
+(rad). Gains and trims are interpolated in forward speed between the design points of
+:func:`autopilot.control.design.design`; :meth:`Controller.redesign` swaps in a new schedule
+(online-estimated model) without a transient in the integrators.
+
+The flapping states a1, b1 are not measured; they are propagated from the design model's own
+flapping rows (A[9:11], B[9:11]) driven by the measured rates and the commanded pitches -- an
+open-loop rotor-state estimate until the rotor-state observer replaces it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .design import GainPoint
+
+
+@dataclass(frozen=True)
+class ControlLimits:
+    """Blade-pitch limits (rad) of the airframe's servos and integrator bounds."""
+
+    lon_rad: tuple[float, float] = (-0.2, 0.2)
+    lat_rad: tuple[float, float] = (-0.2, 0.2)
+    col_rad: tuple[float, float] = (-0.1, 0.25)
+    ped_rad: tuple[float, float] = (-0.5, 0.5)
+    integrator_max: tuple[float, float, float, float] = (8.0, 8.0, 8.0, 2.0)
+
+    @classmethod
+    def from_actuators(cls, lim) -> ControlLimits:
+        """From :class:`sitl.model.options.ActuatorLimits`."""
+        return cls(lim.lon_range_rad, lim.lat_range_rad, lim.col_range_rad, lim.ped_range_rad)
+
+
+def wrap_pi(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Controller:
+    """Scheduled LQR (see module docstring). ``schedule`` sorted by speed."""
+
+    def __init__(self, schedule: Sequence[GainPoint], limits: ControlLimits = ControlLimits(),
+                 schedule_step_m_s: float = 0.25) -> None:
+        self.limits = limits
+        self._step = schedule_step_m_s
+        self.z = [0.0, 0.0, 0.0, 0.0]
+        self.a1_hat = 0.0
+        self.b1_hat = 0.0
+        self.saturated = [False] * 4
+        self.redesign(schedule)
+
+    def redesign(self, schedule: Sequence[GainPoint]) -> None:
+        """Use a new gain schedule from now on (integrators and rotor estimates are kept)."""
+        self.schedule = sorted(schedule, key=lambda g: g.speed_m_s)
+        self._speeds = np.array([g.speed_m_s for g in self.schedule])
+        self._cache_key = None
+        self._point = None
+        self._select(0.0)
+        if self.a1_hat == 0.0 and self.b1_hat == 0.0:
+            self.a1_hat, self.b1_hat = float(self._x0[9]), float(self._x0[10])
+
+    def reset(self) -> None:
+        """Zero the integrators (e.g. on the ground before take-off)."""
+        self.z = [0.0, 0.0, 0.0, 0.0]
+        self._select(0.0)
+        self.a1_hat, self.b1_hat = float(self._x0[9]), float(self._x0[10])
+
+    def _select(self, speed: float) -> None:
+        key = round(min(max(speed, self._speeds[0]), self._speeds[-1]) / self._step)
+        if key == self._cache_key:
+            return
+        self._cache_key = key
+        s = key * self._step
+        i = int(np.searchsorted(self._speeds, s, side="right")) - 1
+        i = min(max(i, 0), len(self.schedule) - 2) if len(self.schedule) > 1 else 0
+        if len(self.schedule) == 1:
+            g0 = g1 = self.schedule[0]
+            f = 0.0
+        else:
+            g0, g1 = self.schedule[i], self.schedule[i + 1]
+            f = (s - g0.speed_m_s) / (g1.speed_m_s - g0.speed_m_s)
+            f = min(max(f, 0.0), 1.0)
+        mix = lambda a, b: (1.0 - f) * a + f * b  # noqa: E731
+        self._x0 = mix(g0.x0, g1.x0).tolist()
+        self._d0 = mix(g0.delta0, g1.delta0).tolist()
+        self._K = mix(g0.K, g1.K).tolist()
+        self._Ki = mix(g0.K_i, g1.K_i).tolist()
+        # flapping rows of the design model (a1_dot, b1_dot against states and pitches)
+        self._flap_a = mix(g0.A[9:11], g1.A[9:11]).tolist()
+        self._flap_b = mix(g0.B[9:11], g1.B[9:11]).tolist()
+
+    def update(self, dt: float, uvw: Sequence[float], euler: Sequence[float], pqr: Sequence[float],
+               vel_ref_body: Sequence[float], psi_ref: float, integrate: bool = True,
+               schedule_speed: float | None = None) -> list[float]:
+        """Blade pitches (rad) for the current state; ``vel_ref_body`` is the velocity reference
+        rotated into body axes (m/s). ``integrate`` False freezes the integrators."""
+        self._select(uvw[0] if schedule_speed is None else schedule_speed)
+        x0 = self._x0
+        e = (
+            uvw[0] - vel_ref_body[0], uvw[1] - vel_ref_body[1], uvw[2] - vel_ref_body[2],
+            euler[0] - x0[3], euler[1] - x0[4], wrap_pi(euler[2] - psi_ref),
+            pqr[0], pqr[1], pqr[2], self.a1_hat - x0[9], self.b1_hat - x0[10],
+        )
+        z = self.z
+        lim = (self.limits.lon_rad, self.limits.lat_rad, self.limits.col_rad, self.limits.ped_rad)
+        out = []
+        sat = self.saturated
+        for j in range(4):
+            kj = self._K[j]
+            kij = self._Ki[j]
+            d = self._d0[j] - (kj[0] * e[0] + kj[1] * e[1] + kj[2] * e[2] + kj[3] * e[3]
+                               + kj[4] * e[4] + kj[5] * e[5] + kj[6] * e[6] + kj[7] * e[7]
+                               + kj[8] * e[8] + kj[9] * e[9] + kj[10] * e[10]) \
+                - (kij[0] * z[0] + kij[1] * z[1] + kij[2] * z[2] + kij[3] * z[3])
+            lo, hi = lim[j]
+            sat[j] = d < lo or d > hi
+            out.append(lo if d < lo else (hi if d > hi else d))
+        if integrate and not any(sat):
+            zmax = self.limits.integrator_max
+            for k, ek in enumerate((e[0], e[1], e[2], e[5])):
+                zk = z[k] + ek * dt
+                z[k] = -zmax[k] if zk < -zmax[k] else (zmax[k] if zk > zmax[k] else zk)
+        self._propagate_flapping(dt, uvw, euler, pqr, out)
+        return out
+
+    def _propagate_flapping(self, dt, uvw, euler, pqr, delta) -> None:
+        """Rows a1_dot, b1_dot of the design model about the scheduled trim."""
+        x0, d0 = self._x0, self._d0
+        dx = (uvw[0] - x0[0], uvw[1] - x0[1], uvw[2] - x0[2], euler[0] - x0[3], euler[1] - x0[4],
+              0.0, pqr[0], pqr[1], pqr[2], self.a1_hat - x0[9], self.b1_hat - x0[10])
+        dd = (delta[0] - d0[0], delta[1] - d0[1], delta[2] - d0[2], delta[3] - d0[3])
+        ra, rb = self._flap_a, self._flap_b
+        da1 = sum(a * b for a, b in zip(ra[0], dx)) + sum(a * b for a, b in zip(rb[0], dd))
+        db1 = sum(a * b for a, b in zip(ra[1], dx)) + sum(a * b for a, b in zip(rb[1], dd))
+        self.a1_hat += da1 * dt
+        self.b1_hat += db1 * dt

@@ -1,0 +1,736 @@
+"""MAVLink parameter microservice: a parameter registry and a socket-free protocol core.
+
+Pieces
+------
+* :class:`ParamDef` - one parameter's metadata (name <= 16 chars, MAV_PARAM_TYPE, default,
+  min, max, units, description, reboot_required, read_only, value labels).
+* :class:`ParamRegistry` - the vehicle's parameter set: values, validation, lookup by name
+  and by index, change listeners.  Index order is deterministic: sorted by name (so it does
+  not depend on the order modules register their tables in) and invariant while running,
+  as the MAVLink parameter protocol requires.
+* :class:`ParamService` - the protocol core.  ``handle(msg, now_s)`` takes a decoded
+  pymavlink message, ``tick(now_s)`` runs the paced PARAM_REQUEST_LIST stream and echoes
+  changes made by other sources; both return the pymavlink messages to send.  PARAM_VALUE
+  and STATUSTEXT have no target fields: the shell sends them on every GCS link (the spec
+  says PARAM_VALUE is broadcast).
+* :class:`ParamFile` - the imperative shell's persistence: atomic JSON save of the
+  *non-default* values only (so a software update that changes a default reaches vehicles
+  whose owner never touched that parameter, as ArduPilot's storage does), load on start,
+  corrupt-file fallback to defaults with the file kept aside.
+* :func:`standard_param_defs` / :func:`standard_registry` - the X-Cell vehicle's parameter
+  table (ArduPilot names where the meaning matches, ``XC_*``/``EK_*`` groups for ours).
+
+Value encoding (ArduPilot profile: C-cast)
+------------------------------------------
+PARAM_VALUE.param_value and PARAM_SET.param_value are 32-bit floats.  ArduPilot sends every
+parameter, integers included, as the *numeric* float value (C cast, capability flag
+``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``); PX4 copies an integer's bytes into the
+float (bytewise).  Clients pick the decoding from the HEARTBEAT autopilot field: MAVProxy
+decodes bytewise only for ``MAV_AUTOPILOT_PX4`` (otherwise it uses the float as is and sends
+``PARAM_SET`` with the plain float), MAVSDK casts for ArduPilot, QGroundControl's ArduPilot
+plugin casts.  This vehicle identifies as ``MAV_AUTOPILOT_ARDUPILOTMEGA``, so it uses C-cast
+and its AUTOPILOT_VERSION must set ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``.
+A float carries integers exactly only up to 2**24; integer parameters are therefore limited
+to |value| <= 2**24 at definition time.
+
+PARAM_SET.param_type is treated as advisory (as ArduPilot does): pymavlink and MAVProxy send
+REAL32 for every parameter.  The value must fit the *stored* type: finite, integral for
+integer types, inside the type's range and inside [min, max].  A tiny non-zero value for an
+integer parameter is reported as a probable bytewise-encoded value.
+
+Rejections (unknown name, read-only, NaN/inf, non-integral, out of range) change nothing;
+the current value is re-sent in a PARAM_VALUE (so the client's cache and retry logic see the
+real value, as the spec requires) and a STATUSTEXT explains why (WARNING for unknown names,
+read-only and range errors, ERROR for malformed values).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from autopilot.mavlink import persist
+from autopilot.mavlink.wire import (
+    MAV,
+    StatusTexter,
+    addressed_to,
+    float32,
+    format_float32,
+    new_mav,
+)
+
+log = logging.getLogger(__name__)
+
+PARAM_TYPE_UINT8 = MAV.MAV_PARAM_TYPE_UINT8
+PARAM_TYPE_INT8 = MAV.MAV_PARAM_TYPE_INT8
+PARAM_TYPE_UINT16 = MAV.MAV_PARAM_TYPE_UINT16
+PARAM_TYPE_INT16 = MAV.MAV_PARAM_TYPE_INT16
+PARAM_TYPE_UINT32 = MAV.MAV_PARAM_TYPE_UINT32
+PARAM_TYPE_INT32 = MAV.MAV_PARAM_TYPE_INT32
+PARAM_TYPE_REAL32 = MAV.MAV_PARAM_TYPE_REAL32
+
+#: (min, max) representable by each integer MAV_PARAM_TYPE.
+INT_TYPE_RANGES: dict[int, tuple[int, int]] = {
+    PARAM_TYPE_UINT8: (0, 255),
+    PARAM_TYPE_INT8: (-128, 127),
+    PARAM_TYPE_UINT16: (0, 65535),
+    PARAM_TYPE_INT16: (-32768, 32767),
+    PARAM_TYPE_UINT32: (0, 2**32 - 1),
+    PARAM_TYPE_INT32: (-(2**31), 2**31 - 1),
+}
+SUPPORTED_TYPES = frozenset(INT_TYPE_RANGES) | {PARAM_TYPE_REAL32}
+#: Every MAV_PARAM_TYPE a PARAM_SET may declare (the declaration is advisory).
+VALID_WIRE_TYPES = frozenset(range(1, 11))
+#: Largest integer magnitude a float32 carries exactly (C-cast encoding limit).
+C_CAST_INT_LIMIT = 2**24
+
+_NAME_RE = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
+
+SEVERITY_ERROR = MAV.MAV_SEVERITY_ERROR
+SEVERITY_WARNING = MAV.MAV_SEVERITY_WARNING
+SEVERITY_INFO = MAV.MAV_SEVERITY_INFO
+
+Value = int | float
+
+
+class ParamError(ValueError):
+    """Base class of parameter rejections; ``str(err)`` is a short user-facing reason."""
+
+    severity: int = SEVERITY_WARNING
+
+
+class UnknownParamError(ParamError, KeyError):
+    """No parameter of that name (or index)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else "unknown parameter"
+
+
+class ParamRangeError(ParamError):
+    """Value outside [min, max] of the parameter."""
+
+
+class ParamTypeError(ParamError):
+    """Value not representable in the parameter's type (NaN, inf, non-integral, overflow)."""
+
+    severity = SEVERITY_ERROR
+
+
+class ParamReadOnlyError(ParamError):
+    """The parameter cannot be set over MAVLink."""
+
+
+def is_integer_type(param_type: int) -> bool:
+    return param_type in INT_TYPE_RANGES
+
+
+def _fmt(value: float) -> str:
+    """Short text of a value as a client would read it back (float32)."""
+    return str(value) if isinstance(value, int) else format_float32(value)
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    """Metadata of one parameter.
+
+    ``default``, ``min`` and ``max`` are in the parameter's units (ArduPilot units where the
+    name is ArduPilot's: cm, cm/s, cdeg ...).  ``values`` optionally labels enumerated values.
+    """
+
+    name: str
+    param_type: int
+    default: Value
+    min: Value
+    max: Value
+    units: str = ""
+    description: str = ""
+    reboot_required: bool = False
+    read_only: bool = False
+    values: Mapping[int, str] | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        if not _NAME_RE.match(self.name):
+            raise ValueError(f"parameter name {self.name!r}: 1-16 chars of A-Z, 0-9, _ "
+                             "starting with a letter")
+        if self.param_type not in SUPPORTED_TYPES:
+            raise ValueError(f"{self.name}: unsupported MAV_PARAM_TYPE {self.param_type} "
+                             "(use UINT8/INT8/UINT16/INT16/UINT32/INT32/REAL32)")
+        if is_integer_type(self.param_type):
+            lo_t, hi_t = INT_TYPE_RANGES[self.param_type]
+            for label, v in (("default", self.default), ("min", self.min), ("max", self.max)):
+                if not float(v).is_integer():
+                    raise ValueError(f"{self.name}: {label} {v} is not an integer")
+                if not lo_t <= v <= hi_t:
+                    raise ValueError(f"{self.name}: {label} {v} outside the type's range")
+                if abs(v) > C_CAST_INT_LIMIT:
+                    raise ValueError(f"{self.name}: {label} {v} beyond 2**24, not exact as float")
+            object.__setattr__(self, "default", int(self.default))
+            object.__setattr__(self, "min", int(self.min))
+            object.__setattr__(self, "max", int(self.max))
+        else:
+            for label, v in (("default", self.default), ("min", self.min), ("max", self.max)):
+                if not math.isfinite(float(v)):
+                    raise ValueError(f"{self.name}: {label} must be finite")
+            object.__setattr__(self, "default", float32(float(self.default)))
+            object.__setattr__(self, "min", float(self.min))
+            object.__setattr__(self, "max", float(self.max))
+        if not self.min <= self.max:
+            raise ValueError(f"{self.name}: min {self.min} > max {self.max}")
+        if not self._in_range(self.default):
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+    @property
+    def is_integer(self) -> bool:
+        return is_integer_type(self.param_type)
+
+    def _in_range(self, value: Value) -> bool:
+        if self.is_integer:
+            return self.min <= value <= self.max
+        # compare at wire precision so a client sending float32(max) is accepted
+        return float32(self.min) <= float32(value) <= float32(self.max)
+
+    def coerce(self, value: float) -> Value:
+        """``value`` converted to the stored type and checked; raises a :class:`ParamError`.
+
+        Integer types need an integral value (C-cast encoding), REAL32 values are rounded to
+        single precision.
+        """
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParamTypeError(f"{self.name}: value {value!r} is not a number") from None
+        if math.isnan(v) or math.isinf(v):
+            raise ParamTypeError(f"{self.name}: value {_fmt(v)} rejected (not finite)")
+        if self.is_integer:
+            if not v.is_integer():
+                if v != 0.0 and abs(v) < 1e-30:
+                    raise ParamTypeError(f"{self.name}: {v:.3g} looks bytewise-encoded; use C-cast")
+                raise ParamTypeError(f"{self.name}: {_fmt(v)} is not an integer")
+            iv = int(v)
+            lo_t, hi_t = INT_TYPE_RANGES[self.param_type]
+            if not lo_t <= iv <= hi_t:
+                raise ParamTypeError(f"{self.name}: {iv} does not fit its integer type")
+            if not self._in_range(iv):
+                raise ParamRangeError(
+                    f"{self.name}: {iv} out of range {_fmt(self.min)}..{_fmt(self.max)}")
+            return iv
+        fv = float32(v)
+        if math.isinf(fv):
+            raise ParamTypeError(f"{self.name}: {_fmt(v)} overflows float32")
+        if not self._in_range(fv):
+            raise ParamRangeError(
+                f"{self.name}: {_fmt(fv)} out of range {_fmt(self.min)}..{_fmt(self.max)}")
+        return fv
+
+
+@dataclass(frozen=True)
+class ParamChange:
+    """Passed to change listeners after a value changed."""
+
+    name: str
+    old: Value
+    new: Value
+    definition: ParamDef
+    source: object = None
+
+
+Listener = Callable[[ParamChange], None]
+
+
+class ParamRegistry:
+    """The vehicle's parameters: definitions, current values, listeners.
+
+    Controllers must not look values up per 400 Hz step: read what they need at set-up and
+    refresh it from a change listener (``add_listener(cb, prefix="XC_GOV_")``).
+    """
+
+    def __init__(self, definitions: Iterable[ParamDef]) -> None:
+        defs = sorted(definitions, key=lambda d: d.name)
+        names = [d.name for d in defs]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"duplicate parameter names: {', '.join(dupes)}")
+        if len(defs) > 65535:
+            raise ValueError("the parameter protocol indexes at most 65535 parameters")
+        self._defs: tuple[ParamDef, ...] = tuple(defs)
+        self._index: dict[str, int] = {d.name: i for i, d in enumerate(defs)}
+        self._values: list[Value] = [d.default for d in defs]
+        self._listeners: list[tuple[str, Listener]] = []
+
+    # -- lookup ---------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self._defs)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._index
+
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in index order."""
+        return tuple(d.name for d in self._defs)
+
+    def definitions(self) -> tuple[ParamDef, ...]:
+        return self._defs
+
+    def definition(self, name: str) -> ParamDef:
+        try:
+            return self._defs[self._index[name]]
+        except KeyError:
+            raise UnknownParamError(f"unknown parameter {name}") from None
+
+    def index_of(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise UnknownParamError(f"unknown parameter {name}") from None
+
+    def by_index(self, index: int) -> ParamDef:
+        if not 0 <= index < len(self._defs):
+            raise UnknownParamError(f"param index {index} out of range 0..{len(self._defs) - 1}")
+        return self._defs[index]
+
+    def get(self, name: str) -> Value:
+        return self._values[self.index_of(name)]
+
+    def value_at(self, index: int) -> Value:
+        self.by_index(index)
+        return self._values[index]
+
+    def as_dict(self) -> dict[str, Value]:
+        return {d.name: self._values[i] for i, d in enumerate(self._defs)}
+
+    def non_default_values(self) -> dict[str, Value]:
+        return {d.name: self._values[i] for i, d in enumerate(self._defs)
+                if self._values[i] != d.default}
+
+    # -- change ---------------------------------------------------------------------------
+    def set(self, name: str, value: float, *, source: object = None, notify: bool = True) -> Value:
+        """Validate and store ``value``; returns the stored value. Raises :class:`ParamError`.
+
+        Listeners run only when the stored value actually changed.
+        """
+        i = self.index_of(name)
+        d = self._defs[i]
+        new = d.coerce(value)
+        old = self._values[i]
+        if new == old and type(new) is type(old):
+            return old
+        self._values[i] = new
+        if notify:
+            self._notify(ParamChange(name, old, new, d, source))
+        return new
+
+    def reset_to_defaults(self, *, source: object = None) -> None:
+        for d in self._defs:
+            self.set(d.name, d.default, source=source)
+
+    def add_listener(self, callback: Listener, prefix: str = "") -> Callable[[], None]:
+        """Call ``callback(change)`` after every change of a parameter whose name starts with
+        ``prefix``.  Returns a function that removes the listener."""
+        entry = (prefix, callback)
+        self._listeners.append(entry)
+
+        def remove() -> None:
+            if entry in self._listeners:
+                self._listeners.remove(entry)
+
+        return remove
+
+    def _notify(self, change: ParamChange) -> None:
+        for prefix, cb in list(self._listeners):
+            if change.name.startswith(prefix):
+                try:
+                    cb(change)
+                except Exception:  # a faulty listener must not break the protocol
+                    log.exception("parameter listener %r failed for %s", cb, change.name)
+
+
+# ------------------------------------------------------------------------------------------
+# Protocol core
+# ------------------------------------------------------------------------------------------
+
+
+class ParamService:
+    """Parameter protocol core for one vehicle component.
+
+    ``handle(msg, now_s)`` accepts any decoded message (others are ignored, returning []);
+    ``tick(now_s)`` must be called regularly (every loop step is fine).  Times are sim
+    seconds.  The PARAM_REQUEST_LIST stream is paced at ``stream_rate_hz`` parameters per
+    second of the time passed to ``tick`` with at least one and at most ``max_burst``
+    parameters per tick: 150 parameters take 0.1 s at the default 1500/s, and 0.3 s even if
+    tick runs at only 10 Hz.  A new PARAM_REQUEST_LIST restarts the stream from index 0.
+    Single reads and sets are answered immediately, also while a stream runs.
+    """
+
+    HANDLED_TYPES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+
+    def __init__(self, registry: ParamRegistry, *, system_id: int = 1, component_id: int = 1,
+                 mav: Any = None, stream_rate_hz: float = 1500.0, max_burst: int = 40) -> None:
+        if stream_rate_hz <= 0 or max_burst < 1:
+            raise ValueError("stream_rate_hz must be > 0 and max_burst >= 1")
+        self.registry = registry
+        self.system_id = system_id
+        self.component_id = component_id
+        self.mav = mav if mav is not None else new_mav(system_id, component_id)
+        self.stream_rate_hz = float(stream_rate_hz)
+        self.max_burst = int(max_burst)
+        self._stream_next: int | None = None
+        self._stream_last_s = 0.0
+        self._stream_credit = 0.0
+        self._pending_echo: dict[str, None] = {}
+        self._say = StatusTexter(self.mav)
+        self._remove_listener = registry.add_listener(self._on_change)
+
+    def close(self) -> None:
+        """Detach from the registry (stop echoing changes)."""
+        self._remove_listener()
+
+    @property
+    def streaming(self) -> bool:
+        """True while a PARAM_REQUEST_LIST stream is in progress."""
+        return self._stream_next is not None
+
+    # -- messages -------------------------------------------------------------------------
+    def param_value_message(self, index: int) -> Any:
+        """PARAM_VALUE for the parameter at ``index`` (C-cast encoding)."""
+        d = self.registry.by_index(index)
+        value = self.registry.value_at(index)
+        return self.mav.param_value_encode(d.name.encode("ascii"), float(value), d.param_type,
+                                           len(self.registry), index)
+
+    def _value_by_name(self, name: str) -> Any:
+        return self.param_value_message(self.registry.index_of(name))
+
+    # -- entry points ---------------------------------------------------------------------
+    def handle(self, msg: Any, now_s: float) -> list[Any]:
+        mtype = msg.get_type()
+        if mtype not in self.HANDLED_TYPES:
+            return []
+        if not addressed_to(msg, self.system_id, self.component_id):
+            return []
+        if mtype == "PARAM_REQUEST_LIST":
+            self._stream_next = 0
+            self._stream_last_s = float(now_s)
+            self._stream_credit = 0.0
+            return []
+        if mtype == "PARAM_REQUEST_READ":
+            return self._handle_read(msg)
+        return self._handle_set(msg)
+
+    def tick(self, now_s: float) -> list[Any]:
+        out: list[Any] = []
+        if self._pending_echo:
+            for name in list(self._pending_echo):
+                if name in self.registry:
+                    out.append(self._value_by_name(name))
+            self._pending_echo.clear()
+        if self._stream_next is None:
+            return out
+        dt = float(now_s) - self._stream_last_s
+        self._stream_last_s = float(now_s)
+        if dt > 0.0:
+            self._stream_credit = min(self._stream_credit + dt * self.stream_rate_hz,
+                                      float(self.max_burst))
+        n = max(1, min(self.max_burst, int(self._stream_credit)))
+        self._stream_credit = max(0.0, self._stream_credit - n)
+        count = len(self.registry)
+        i = self._stream_next
+        end = min(count, i + n)
+        for k in range(i, end):
+            out.append(self.param_value_message(k))
+        self._stream_next = None if end >= count else end
+        return out
+
+    # -- handlers -------------------------------------------------------------------------
+    def _handle_read(self, msg: Any) -> list[Any]:
+        index = int(msg.param_index)
+        if index >= 0:
+            if index >= len(self.registry):
+                return self._say(SEVERITY_INFO,
+                                 f"param index {index} out of range (count {len(self.registry)})")
+            return [self.param_value_message(index)]
+        name = str(msg.param_id)
+        if name not in self.registry:
+            return self._say(SEVERITY_INFO, f"unknown parameter {name}")
+        return [self._value_by_name(name)]
+
+    def _handle_set(self, msg: Any) -> list[Any]:
+        name = str(msg.param_id)
+        if name not in self.registry:
+            log.warning("PARAM_SET for unknown parameter %r", name)
+            return self._say(SEVERITY_WARNING, f"PARAM_SET: unknown parameter {name}")
+        d = self.registry.definition(name)
+        try:
+            if d.read_only:
+                raise ParamReadOnlyError(f"{name} is read-only")
+            if int(msg.param_type) not in VALID_WIRE_TYPES:
+                raise ParamTypeError(f"{name}: invalid param_type {int(msg.param_type)}")
+            old = self.registry.get(name)
+            new = self.registry.set(name, float(msg.param_value), source=self)
+        except ParamError as err:
+            log.warning("PARAM_SET rejected: %s", err)
+            return [self._value_by_name(name), *self._say(err.severity, str(err))]
+        out = [self._value_by_name(name)]
+        if d.reboot_required and new != old:
+            out.extend(self._say(SEVERITY_INFO, f"{name} set; reboot to apply"))
+        return out
+
+    def _on_change(self, change: ParamChange) -> None:
+        if change.source is not self:
+            self._pending_echo[change.name] = None
+
+
+# ------------------------------------------------------------------------------------------
+# Persistence (imperative shell)
+# ------------------------------------------------------------------------------------------
+
+PARAM_FILE_FORMAT = "xcell-params"
+PARAM_FILE_VERSION = 1
+SOURCE_FILE = "file"
+
+
+@dataclass
+class ParamLoadReport:
+    """What :meth:`ParamFile.load_into` did."""
+
+    applied: dict[str, Value] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)  # name -> reason
+    corrupt: bool = False
+    moved_to: Path | None = None
+
+
+class ParamFile:
+    """Per-instance parameter file (JSON, non-default values only, atomic writes).
+
+    Format: ``{"format": "xcell-params", "version": 1, "values": {"NAME": value, ...}}``.
+    Unknown names (a parameter removed by an update) and invalid values are skipped with a
+    warning, keeping the rest.  A file that is not valid JSON or not of this format is moved
+    aside to ``<name>.corrupt-N`` and all parameters stay at their defaults.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def save(self, registry: ParamRegistry) -> None:
+        """Write the non-default values atomically."""
+        persist.atomic_write_json(self.path, {"format": PARAM_FILE_FORMAT,
+                                              "version": PARAM_FILE_VERSION,
+                                              "values": registry.non_default_values()})
+
+    def load_into(self, registry: ParamRegistry) -> ParamLoadReport:
+        """Apply the file's values to ``registry`` (listeners are not called)."""
+        report = ParamLoadReport()
+        res = persist.read_json_or_quarantine(self.path, "parameter file")
+        if res.status == "ok":
+            problem = _check_param_file(res.data)
+            if problem:
+                res = persist.report_corrupt(self.path, "parameter file", problem)
+        if res.status != "ok":
+            report.corrupt = res.status == "corrupt"
+            report.moved_to = res.moved_to
+            return report
+        data = res.data
+        for name, raw in data["values"].items():
+            if name not in registry:
+                report.skipped[name] = "unknown parameter"
+                log.warning("parameter file %s: unknown parameter %s ignored", self.path, name)
+                continue
+            try:
+                report.applied[name] = registry.set(name, raw, source=SOURCE_FILE, notify=False)
+            except ParamError as err:
+                report.skipped[name] = str(err)
+                log.warning("parameter file %s: %s; default kept", self.path, err)
+        return report
+
+    def attach(self, registry: ParamRegistry) -> Callable[[], None]:
+        """Save after every change (parameter sets are rare); returns the detach function."""
+        return registry.add_listener(lambda _change: self.save(registry))
+
+
+def _check_param_file(data: Any) -> str | None:
+    if not isinstance(data, dict):
+        return "top level is not an object"
+    if data.get("format") != PARAM_FILE_FORMAT:
+        return f"format is {data.get('format')!r}, expected {PARAM_FILE_FORMAT!r}"
+    if data.get("version") != PARAM_FILE_VERSION:
+        return f"unsupported version {data.get('version')!r}"
+    values = data.get("values")
+    if not isinstance(values, dict):
+        return "'values' is not an object"
+    for name, v in values.items():
+        if not isinstance(v, int | float) or isinstance(v, bool):
+            return f"value of {name} is not a number"
+    return None
+
+
+# ------------------------------------------------------------------------------------------
+# The X-Cell parameter table
+# ------------------------------------------------------------------------------------------
+
+U8, I8, U16, I16, I32, F = (PARAM_TYPE_UINT8, PARAM_TYPE_INT8, PARAM_TYPE_UINT16,
+                            PARAM_TYPE_INT16, PARAM_TYPE_INT32, PARAM_TYPE_REAL32)
+
+# name, type, default, min, max, units, description[, extra keyword arguments]
+# ArduPilot names keep ArduPilot's meaning and units (Copter 4.x); the lead extends this table.
+STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
+    # --- identity / GCS failsafe -----------------------------------------------------------
+    ("SYSID_THISMAV", I16, 1, 1, 255, "", "MAVLink system id of this vehicle",
+     {"reboot_required": True}),
+    ("SYSID_MYGCS", I16, 255, 1, 255, "", "System id of the GCS whose heartbeats keep the "
+     "GCS failsafe from triggering"),
+    ("FS_GCS_ENABLE", I8, 0, 0, 5, "", "GCS failsafe action",
+     {"values": {0: "Disabled", 1: "RTL", 2: "RTL or continue mission in AUTO",
+                 3: "SmartRTL or RTL (RTL here)", 4: "SmartRTL or Land (Land here)",
+                 5: "Land"}}),
+    ("FS_GCS_TIMEOUT", F, 5.0, 2.0, 120.0, "s", "GCS heartbeat loss time before the GCS "
+     "failsafe acts"),
+    # --- geofence --------------------------------------------------------------------------
+    ("FENCE_ENABLE", I8, 0, 0, 1, "", "Geofence enable", {"values": {0: "Off", 1: "On"}}),
+    ("FENCE_TYPE", I8, 7, 0, 15, "", "Enabled fence types (bitmask): 1 max altitude, "
+     "2 circle around home, 4 polygons/circles from the fence mission, 8 min altitude"),
+    ("FENCE_ACTION", I8, 1, 0, 5, "", "Fence breach action",
+     {"values": {0: "Report only", 1: "RTL or Land", 2: "Always Land",
+                 3: "SmartRTL or RTL or Land", 4: "Brake or Land", 5: "SmartRTL or Land"}}),
+    ("FENCE_ALT_MAX", F, 100.0, 10.0, 1000.0, "m", "Maximum altitude above home"),
+    ("FENCE_ALT_MIN", F, -10.0, -100.0, 100.0, "m", "Minimum altitude above home "
+     "(FENCE_TYPE bit 8)"),
+    ("FENCE_RADIUS", F, 300.0, 30.0, 10000.0, "m", "Circular fence radius around home"),
+    ("FENCE_MARGIN", F, 2.0, 1.0, 10.0, "m", "Distance inside the fence at which the "
+     "vehicle is stopped from going further"),
+    # --- return to launch ------------------------------------------------------------------
+    ("RTL_ALT", I32, 1500, 200, 300000, "cm", "RTL return altitude above home "
+     "(0 = current altitude)"),
+    ("RTL_ALT_FINAL", I16, 0, 0, 1000, "cm", "Altitude to descend to at home after RTL "
+     "(0 = land)"),
+    ("RTL_SPEED", I16, 0, 0, 2000, "cm/s", "RTL horizontal speed (0 = WPNAV_SPEED)"),
+    ("RTL_LOIT_TIME", I32, 5000, 0, 60000, "ms", "Hover time above home before the final "
+     "descent"),
+    # --- waypoint navigation ---------------------------------------------------------------
+    ("WPNAV_SPEED", F, 500.0, 20.0, 2000.0, "cm/s", "Horizontal speed between waypoints"),
+    ("WPNAV_SPEED_UP", F, 250.0, 10.0, 1000.0, "cm/s", "Climb speed in AUTO/GUIDED/RTL"),
+    ("WPNAV_SPEED_DN", F, 150.0, 10.0, 500.0, "cm/s", "Descent speed in AUTO/GUIDED/RTL"),
+    ("WPNAV_RADIUS", F, 200.0, 5.0, 1000.0, "cm", "Waypoint acceptance radius"),
+    ("WPNAV_ACCEL", F, 250.0, 50.0, 500.0, "cm/s/s", "Horizontal acceleration limit in "
+     "waypoint navigation"),
+    # --- takeoff / landing / attitude ------------------------------------------------------
+    ("LAND_SPEED", I16, 50, 30, 200, "cm/s", "Final descent speed when landing"),
+    ("LAND_SPEED_HIGH", I16, 0, 0, 500, "cm/s", "Descent speed before the final stage "
+     "(0 = WPNAV_SPEED_DN)"),
+    ("PILOT_TKOFF_ALT", F, 0.0, 0.0, 1000.0, "cm", "Takeoff altitude for takeoff commands "
+     "without altitude"),
+    ("ANGLE_MAX", I16, 3000, 1000, 8000, "cdeg", "Maximum lean angle in all modes"),
+    ("ARMING_CHECK", I32, 1, 0, 1048575, "", "Pre-arm checks (bitmask, 1 = all, 0 = none)"),
+    ("DISARM_DELAY", I8, 10, 0, 127, "s", "Auto-disarm delay after landing (0 = off)"),
+    # --- EKF failsafe ----------------------------------------------------------------------
+    ("FS_EKF_ACTION", I8, 1, 1, 3, "", "Navigation filter failsafe action",
+     {"values": {1: "Land", 2: "AltHold", 3: "Land even in STABILIZE"}}),
+    ("FS_EKF_THRESH", F, 0.8, 0.0, 1.0, "", "Filter variance above which the EKF failsafe "
+     "triggers (0 = off)"),
+    # --- avionics battery and fuel (glow engine) -------------------------------------------
+    ("BATT_CAPACITY", I32, 2000, 0, 100000, "mAh", "Avionics (receiver/servo) battery capacity"),
+    ("BATT_LOW_MAH", F, 0.0, 0.0, 50000.0, "mAh", "Remaining avionics capacity that "
+     "triggers the battery failsafe (0 = off)"),
+    ("BATT_LOW_VOLT", F, 0.0, 0.0, 30.0, "V", "Avionics voltage that triggers the battery "
+     "failsafe (0 = off)"),
+    ("FS_BATT_ENABLE", I8, 0, 0, 2, "", "Battery failsafe action",
+     {"values": {0: "Disabled", 1: "Land", 2: "RTL"}}),
+    ("XC_FUEL_CAP_ML", F, 450.0, 0.0, 2000.0, "ml", "Fuel tank capacity"),
+    ("XC_FUEL_LOW_ML", F, 80.0, 0.0, 2000.0, "ml", "Remaining fuel that triggers the fuel "
+     "failsafe (0 = off)"),
+    ("XC_FS_FUEL_ACT", I8, 2, 0, 2, "", "Fuel failsafe action",
+     {"values": {0: "Disabled", 1: "Land", 2: "RTL"}}),
+    # --- controller (reconfigurable LQR/SDRE on the identified model) ----------------------
+    ("XC_CTL_TYPE", I8, 0, 0, 2, "", "Inner-loop controller",
+     {"values": {0: "LQR on identified model", 1: "SDRE", 2: "Fixed nominal LQR"}}),
+    ("XC_LQR_Q_POS", F, 1.0, 0.0, 1000.0, "1/m^2", "LQR weight on position error"),
+    ("XC_LQR_Q_VEL", F, 2.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on velocity error"),
+    ("XC_LQR_Q_ATT", F, 20.0, 0.0, 10000.0, "1/rad^2", "LQR weight on attitude error"),
+    ("XC_LQR_Q_RATE", F, 2.0, 0.0, 10000.0, "s^2/rad^2", "LQR weight on body-rate error"),
+    ("XC_LQR_Q_FLAP", F, 0.1, 0.0, 1000.0, "1/rad^2", "LQR weight on rotor flapping states"),
+    ("XC_LQR_R_CYC", F, 10.0, 0.001, 10000.0, "", "LQR weight on cyclic inputs"),
+    ("XC_LQR_R_COL", F, 10.0, 0.001, 10000.0, "", "LQR weight on collective input"),
+    ("XC_LQR_R_PED", F, 10.0, 0.001, 10000.0, "", "LQR weight on pedal input"),
+    ("XC_RECONF_EN", I8, 1, 0, 1, "", "Redesign the controller from online estimates"),
+    ("XC_RECONF_HZ", F, 2.0, 0.1, 50.0, "Hz", "Controller redesign rate"),
+    ("XC_POS_P", F, 1.0, 0.0, 10.0, "1/s", "Horizontal position to velocity gain"),
+    ("XC_VEL_P", F, 1.5, 0.0, 20.0, "1/s", "Horizontal velocity to acceleration gain"),
+    ("XC_VEL_I", F, 0.3, 0.0, 10.0, "1/s^2", "Horizontal velocity integral gain"),
+    ("XC_ALT_P", F, 1.0, 0.0, 10.0, "1/s", "Altitude to climb-rate gain"),
+    ("XC_VZ_P", F, 3.0, 0.0, 20.0, "1/s", "Climb-rate gain"),
+    ("XC_VZ_I", F, 1.0, 0.0, 20.0, "1/s^2", "Climb-rate integral gain"),
+    ("XC_YAW_P", F, 3.0, 0.0, 20.0, "1/s", "Heading to yaw-rate gain"),
+    ("XC_YAWRATE_MAX", F, 90.0, 5.0, 360.0, "deg/s", "Maximum commanded yaw rate"),
+    ("XC_CYC_MAX_DEG", F, 8.0, 1.0, 15.0, "deg", "Cyclic pitch limit"),
+    ("XC_COL_MIN_DEG", F, -3.0, -10.0, 5.0, "deg", "Collective pitch lower limit"),
+    ("XC_COL_MAX_DEG", F, 10.0, 0.0, 15.0, "deg", "Collective pitch upper limit"),
+    ("XC_PED_MAX_DEG", F, 20.0, 1.0, 35.0, "deg", "Tail-rotor pitch limit"),
+    # --- engine governor -------------------------------------------------------------------
+    ("XC_GOV_ENABLE", I8, 1, 0, 1, "", "Rotor-speed governor enable"),
+    ("XC_GOV_RPM", F, 1600.0, 1000.0, 2000.0, "rpm", "Main-rotor speed setpoint"),
+    ("XC_GOV_P", F, 0.002, 0.0, 0.1, "1/rpm", "Governor proportional gain (throttle per rpm)"),
+    ("XC_GOV_I", F, 0.001, 0.0, 0.1, "1/(rpm s)", "Governor integral gain"),
+    ("XC_GOV_FF", F, 0.5, 0.0, 5.0, "1/rad", "Collective-to-throttle feed-forward"),
+    ("XC_GOV_RAMP_S", F, 10.0, 0.0, 60.0, "s", "Spool-up time from idle to the setpoint"),
+    ("XC_GOV_IDLE", F, 0.2, 0.0, 0.5, "", "Idle throttle (0..1)"),
+    ("XC_GOV_MIN_RPM", F, 1300.0, 500.0, 2000.0, "rpm", "Rotor speed below which takeoff is "
+     "refused and the low-rotor-speed warning is raised"),
+    # --- navigation filter and rotor-state observer ----------------------------------------
+    ("EK_GPS_P_NSE", F, 0.5, 0.05, 10.0, "m", "GPS horizontal position noise (1 sigma)"),
+    ("EK_GPS_V_NSE", F, 0.3, 0.05, 5.0, "m/s", "GPS velocity noise (1 sigma)"),
+    ("EK_GPS_DELAY", I16, 220, 0, 500, "ms", "GPS measurement delay"),
+    ("EK_BARO_NSE", F, 0.5, 0.1, 10.0, "m", "Barometric altitude noise (1 sigma)"),
+    ("EK_MAG_NSE", F, 0.05, 0.001, 0.5, "Gauss", "Magnetometer noise (1 sigma)"),
+    ("EK_GYR_NSE", F, 0.015, 0.0001, 0.5, "rad/s", "Gyro process noise"),
+    ("EK_ACC_NSE", F, 0.35, 0.01, 5.0, "m/s/s", "Accelerometer process noise"),
+    ("EK_GBIAS_NSE", F, 1e-4, 0.0, 0.01, "rad/s/s", "Gyro bias random walk"),
+    ("EK_ABIAS_NSE", F, 3e-3, 0.0, 0.1, "m/s/s/s", "Accelerometer bias random walk"),
+    ("EK_GATE_POS", F, 5.0, 1.0, 100.0, "sigma", "Position innovation gate"),
+    ("EK_GATE_VEL", F, 5.0, 1.0, 100.0, "sigma", "Velocity innovation gate"),
+    ("EK_GATE_HGT", F, 5.0, 1.0, 100.0, "sigma", "Height innovation gate"),
+    ("EK_RSO_ENABLE", I8, 1, 0, 1, "", "Rotor-state (flapping) observer enable"),
+    ("EK_RSO_FLAP_NSE", F, 0.01, 0.0001, 1.0, "rad", "Rotor-state observer process noise"),
+    # --- online identification -------------------------------------------------------------
+    ("XC_ID_ENABLE", I8, 1, 0, 1, "", "Online identification of stability and control "
+     "derivatives"),
+    ("XC_ID_RATE_HZ", F, 50.0, 1.0, 400.0, "Hz", "Identification sample rate"),
+    ("XC_ID_RLS_LAM", F, 0.995, 0.9, 1.0, "", "RLS forgetting factor"),
+    ("XC_ID_RLS_P0", F, 1000.0, 1.0, 1e6, "", "RLS initial covariance"),
+    ("XC_ID_RBF_N", I16, 25, 1, 400, "", "Number of RBF centres"),
+    ("XC_ID_RBF_WIDTH", F, 1.0, 0.01, 100.0, "", "RBF width (normalised state units)"),
+    ("XC_ID_DM_WIN", F, 2.0, 0.1, 30.0, "s", "Data window of the DM/MDM estimators"),
+    ("XC_ID_CONF_MIN", F, 0.7, 0.0, 1.0, "", "Estimate confidence below which the "
+     "controller keeps the previous design"),
+    ("XC_ID_EXCITE", I8, 0, 0, 1, "", "Add excitation (chirp) to the inputs in SYSTEMID mode"),
+    ("XC_ID_EXC_AMP", F, 1.0, 0.0, 5.0, "deg", "Excitation amplitude"),
+    ("XC_ID_EXC_F0", F, 0.2, 0.01, 20.0, "Hz", "Chirp start frequency"),
+    ("XC_ID_EXC_F1", F, 5.0, 0.01, 50.0, "Hz", "Chirp end frequency"),
+)
+
+
+def defs_from_table(table: Iterable[tuple]) -> list[ParamDef]:
+    """ParamDefs from rows ``(name, type, default, min, max, units, description[, kwargs])``."""
+    out = []
+    for row in table:
+        name, ptype, default, lo, hi, units, desc, *rest = row
+        kwargs = rest[0] if rest else {}
+        out.append(ParamDef(name, ptype, default, lo, hi, units, desc, **kwargs))
+    return out
+
+
+def standard_param_defs(system_id: int = 1) -> list[ParamDef]:
+    """The X-Cell parameter set; ``SYSID_THISMAV`` defaults to ``system_id`` (instance N+1)."""
+    defs = defs_from_table(STANDARD_PARAM_TABLE)
+    for i, d in enumerate(defs):
+        if d.name == "SYSID_THISMAV":
+            defs[i] = ParamDef(d.name, d.param_type, system_id, d.min, d.max, d.units,
+                               d.description, reboot_required=True)
+    return defs
+
+
+def standard_registry(system_id: int = 1, extra: Iterable[ParamDef] = ()) -> ParamRegistry:
+    """A registry with :func:`standard_param_defs` plus ``extra`` definitions."""
+    return ParamRegistry([*standard_param_defs(system_id), *extra])

@@ -1,0 +1,104 @@
+"""``xcell-sitl``: one X-Cell airframe process (HIL over UDP, lockstep or free-run).
+
+    xcell-sitl --instance N [--speedup S] [--seed K] [--scenario FILE] [--free-run]
+               [--home LAT,LON,ALT,HDG] [--duration T] [--log-dir DIR | --no-truth-log]
+
+Binds UDP 127.0.0.1:4560+N for the autopilot and 127.0.0.1:4660+N for text commands. Writes a
+truth log ``DIR/sitl-N-seedK-<utc>.truth`` (load with ``sitl.truthlog.load_truth``). Stops on
+Ctrl-C, SIGTERM or the ``stop`` command and prints a one-line JSON summary on stdout.
+Exit status: 0 normal stop, 2 bad arguments or scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+
+from sitl.scenario import ScenarioError, apply_sensor_overrides, load_scenario
+from sitl.sensors import BaroConfig, GpsConfig, ImuConfig, MagConfig, SensorSuiteConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="xcell-sitl", description=__doc__.split("\n")[0])
+    ap.add_argument("--instance", "-I", type=int, default=0)
+    ap.add_argument("--speedup", type=float, default=1.0, help="sim/wall pacing; 0 = as fast as possible")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scenario", help="scenario TOML file (home, wind, turbulence, sensors, faults)")
+    ap.add_argument("--free-run", action="store_true", help="advance on wall time, no lockstep")
+    ap.add_argument("--home", help="LAT,LON,ALT,HEADING (deg, deg, m MSL, deg)")
+    ap.add_argument("--duration", type=float, help="stop after this many sim seconds")
+    ap.add_argument("--log-dir", default=os.path.join("var", "logs"))
+    ap.add_argument("--no-truth-log", action="store_true")
+    ap.add_argument("--truth-rate", type=float, default=50.0, help="HIL_STATE_QUATERNION rate, Hz")
+    ap.add_argument("--hil-port", type=int, help="override the HIL UDP port (default 4560+N)")
+    ap.add_argument("--control-port", type=int, help="override the command port (default 4660+N)")
+    return ap
+
+
+SENSOR_CONFIGS = {"imu": ImuConfig, "gps": GpsConfig, "baro": BaroConfig, "mag": MagConfig}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sitl.process import SitlProcess
+    from sitl.world.airframe import Home, SimulatedAirframe
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if not 0 <= args.instance <= 200:
+        ap.error("--instance must be 0..200")
+    if args.speedup < 0:
+        ap.error("--speedup must be >= 0")
+    scenario = None
+    sensor_cfg = SensorSuiteConfig()
+    if args.scenario:
+        try:
+            scenario = load_scenario(args.scenario, sensor_configs=SENSOR_CONFIGS)
+        except (ScenarioError, OSError) as exc:
+            print(f"xcell-sitl: {exc}", file=sys.stderr)
+            return 2
+        over = {k: apply_sensor_overrides(getattr(sensor_cfg, k), v) for k, v in scenario.sensors.items()}
+        sensor_cfg = SensorSuiteConfig(**{**{k: getattr(sensor_cfg, k) for k in SENSOR_CONFIGS}, **over})
+    home = None
+    if args.home:
+        try:
+            vals = [float(v) for v in args.home.split(",")]
+            home = Home(*vals) if len(vals) in (3, 4) else None
+        except ValueError:
+            home = None
+        if home is None:
+            ap.error("--home takes LAT,LON,ALT[,HEADING]")
+    airframe = SimulatedAirframe(scenario, seed=args.seed, home=home, sensor_config=sensor_cfg)
+    truth_path = None
+    if not args.no_truth_log:
+        os.makedirs(args.log_dir, exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        truth_path = os.path.join(args.log_dir, f"sitl-{args.instance}-seed{args.seed}-{stamp}.truth")
+    duration = args.duration
+    if duration is None and scenario is not None:
+        duration = scenario.duration_s
+    try:
+        proc = SitlProcess(airframe, args.instance, args.speedup, args.free_run,
+                           port=args.hil_port, control_port=args.control_port,
+                           truth_path=truth_path, truth_every=round(400 / max(args.truth_rate, 1e-3)),
+                           duration_s=duration)
+    except OSError as exc:
+        print(f"xcell-sitl: cannot bind the HIL or command port: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, lambda *_: proc.stop())
+    signal.signal(signal.SIGINT, lambda *_: proc.stop())
+    proc.log(f"X-Cell SITL instance {args.instance}: HIL udp 127.0.0.1:{proc.sock.getsockname()[1]}, "
+             f"{'free-run' if args.free_run else 'lockstep'}, speedup {args.speedup:g}, seed {args.seed}"
+             + (f", truth log {truth_path}" if truth_path else ""))
+    summary = proc.run()
+    proc.close()
+    summary["truth_log"] = truth_path
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

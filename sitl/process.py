@@ -1,0 +1,315 @@
+"""The SITL process loop: HIL link, lockstep or free-run, pacing, truth log (the thin shell).
+
+Per 400 Hz step in lockstep (default, ARCHITECTURE §3):
+
+1. the airframe samples its sensors at the current sim time t_k;
+2. HIL_SENSOR (every step), HIL_GPS (when a fix is due, 4 Hz) and HIL_STATE_QUATERNION (truth,
+   every ``truth_every`` steps) go to the autopilot, one MAVLink frame per datagram, to the
+   address the autopilot last sent from;
+3. the SITL waits for HIL_ACTUATOR_CONTROLS stamped t_k. Sim time holds while it waits; after
+   ``silence_notice_s`` of wall time it says so once, and every ``resend_s`` it sends the same
+   frames again (a lost datagram does not hang the pair);
+4. the physics advances one step with those controls; the truth log gets a record;
+5. with ``speedup`` S > 0 the loop sleeps so that sim time runs at S x wall time; lateness
+   (how late a step's sensor frame leaves against its schedule) is recorded.
+
+``free_run``: the physics advances on wall time (``speedup``, 1 by default), using the newest
+controls received; after ``failsafe_s`` without controls it applies the documented fail-safe
+(cyclic and pedal centred, collective at minimum, engine off) until controls return.
+
+A text control socket on 127.0.0.1:4660+N takes one command per datagram and answers it:
+``fault <kind> key=value ...`` (same syntax as the scenario's run-time faults), ``status``,
+``stop``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+
+from sitl.common.frames import euler_to_quaternion
+from sitl.common.geodesy import LocalFrame
+from sitl.common.hil.codec import HilReceiver, autopilot_identity, sitl_encoder
+from sitl.model.state import STATE_NAMES
+from sitl.truthlog import TruthLogWriter
+from sitl.world.airframe import STEP_US, TRUTH_EXTRAS, SimulatedAirframe
+
+FAILSAFE_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
+
+
+@dataclass
+class PacingStats:
+    """Lateness samples (s) of paced steps and counts of re-anchoring after long stalls."""
+
+    lateness_s: list[float] = field(default_factory=list)
+    reanchors: int = 0
+
+    def summary(self) -> dict[str, float]:
+        if not self.lateness_s:
+            return {"n": 0}
+        v = sorted(self.lateness_s)
+        n = len(v)
+        pick = lambda q: v[min(n - 1, int(q * n))]  # noqa: E731
+        return {"n": n, "p50_ms": pick(0.5) * 1e3, "p99_ms": pick(0.99) * 1e3,
+                "max_ms": v[-1] * 1e3, "reanchors": self.reanchors}
+
+
+class SitlProcess:
+    """One airframe's process loop (see module docstring)."""
+
+    def __init__(self, airframe: SimulatedAirframe, instance: int = 0, speedup: float = 1.0,
+                 free_run: bool = False, host: str = "127.0.0.1", port: int | None = None,
+                 control_port: int | None = None, truth_path: str | None = None,
+                 truth_every: int = 8, duration_s: float | None = None,
+                 failsafe_s: float = 0.5, silence_notice_s: float = 1.0, resend_s: float = 0.5,
+                 log=None) -> None:
+        if speedup < 0 or not math.isfinite(speedup):
+            raise ValueError(f"speedup must be >= 0, got {speedup}")
+        self.af = airframe
+        self.instance = instance
+        self.speedup = speedup
+        self.free_run = free_run
+        self.duration_s = duration_s
+        self.failsafe_s = failsafe_s
+        self.silence_notice_s = silence_notice_s
+        self.resend_s = resend_s
+        self.truth_every = max(1, int(truth_every))
+        self.log = log or (lambda msg: print(f"[sitl {instance}] {msg}", file=sys.stderr, flush=True))
+        self.enc = sitl_encoder(instance)
+        sysid, compid = autopilot_identity(instance)
+        self.rx = HilReceiver(sysid, compid)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, 4560 + instance if port is None else port))
+        self.sock.setblocking(False)
+        self.ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.ctl.bind((host, 4660 + instance if control_port is None else control_port))
+        self.ctl.setblocking(False)
+        self.peer: tuple[str, int] | None = None
+        self.pacing = PacingStats()
+        self.running = True
+        self.frame = LocalFrame(airframe.home.lat_deg, airframe.home.lon_deg, airframe.home.alt_m)
+        self.truth = None
+        if truth_path:
+            self.truth = TruthLogWriter(
+                truth_path, extra_columns=TRUTH_EXTRAS, instance=instance,
+                scenario_text=airframe.scenario.source_text if airframe.scenario else "",
+                scenario_path=airframe.scenario.source_path if airframe.scenario else None,
+                model_profile=airframe.options.name, dt_s=STEP_US * 1e-6,
+                metadata={"home": list(vars(airframe.home).values()), "state_names": STATE_NAMES})
+        self._controls = None
+        self._last_controls_wall = None
+        self._failsafe = False
+        self.steps = 0
+        self._pending = None
+        self._seen_events = 0
+        self.wait_notices = 0
+        self.resends = 0
+
+    # --- I/O helpers ----------------------------------------------------------------------------
+    def _send(self, frames: list[bytes]) -> None:
+        if self.peer is None:
+            return
+        for f in frames:
+            try:
+                self.sock.sendto(f, self.peer)
+            except OSError:
+                pass  # peer gone; keep going, the next datagram from it sets the address again
+
+    def _drain(self) -> None:
+        """Read every pending datagram; learn the peer; keep the accepted controls."""
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            before = self.rx.stats.accepted + self.rx.stats.heartbeats
+            got = self.rx.feed(data)
+            if self.rx.stats.accepted + self.rx.stats.heartbeats > before:
+                self.peer = addr  # only a valid frame from the autopilot's identity counts
+            if got:
+                self._controls = got[-1]
+                self._last_controls_wall = time.monotonic()
+
+    def _poll_control(self) -> None:
+        while True:
+            try:
+                data, addr = self.ctl.recvfrom(4096)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            reply = self.handle_command(data.decode("utf-8", "replace").strip())
+            try:
+                self.ctl.sendto(reply.encode(), addr)
+            except OSError:
+                pass
+
+    def handle_command(self, text: str) -> str:
+        """One control-socket command; returns the reply text (never raises)."""
+        try:
+            if text == "status":
+                return json.dumps(self.status())
+            if text == "stop":
+                self.running = False
+                return "ok stopping"
+            if text.startswith("fault"):
+                fid = self.af.command_fault(text)
+                return f"ok fault {fid}"
+            return f"error unknown command {text.split()[0] if text else ''!r}"
+        except Exception as exc:  # a bad command must not stop the simulation
+            return f"error {exc}"
+
+    def status(self) -> dict:
+        af = self.af
+        return {"instance": self.instance, "time_usec": af.time_usec, "steps": self.steps,
+                "peer": list(self.peer) if self.peer else None, "on_ground": af.ground.on_ground,
+                "crashed": af.ground.crashed, "faults": af.faults_mask(),
+                "link": self.rx.stats.as_dict(), "pacing": self.pacing.summary(),
+                "events": [(e.kind, e.t_s, e.vertical_speed_m_s) for e in af.ground.events[-10:]]}
+
+    # --- the loop ----------------------------------------------------------------------------
+    def _frames(self, imu, gps) -> list[bytes]:
+        af = self.af
+        frames = [self.enc.hil_sensor(*imu)]
+        if gps is not None:
+            frames.append(self.enc.hil_gps(
+                gps.time_usec, gps.lat_deg, gps.lon_deg, gps.alt_m, gps.vn_m_s, gps.ve_m_s,
+                gps.vd_m_s, gps.fix_type, gps.hdop, gps.vdop, gps.satellites_visible))
+        if self.steps % self.truth_every == 0:
+            x = af.x
+            lat, lon, alt = self.frame.ned_to_lla(x[9], x[10], x[11])
+            vn, ve, vd = af.velocity_ned
+            wn, we, wd = af.wind_ned
+            tas = math.sqrt((vn - wn) ** 2 + (ve - we) ** 2 + (vd - wd) ** 2)
+            o = af._out
+            frames.append(self.enc.hil_state_quaternion(
+                af.time_usec, euler_to_quaternion(x[3], x[4], x[5]), x[6], x[7], x[8],
+                lat, lon, alt, vn, ve, vd, tas, tas, o[21], o[22], o[23]))
+        return frames
+
+    def run(self) -> dict:
+        """Run until stopped (``stop`` command, :meth:`stop`, duration). Returns the summary."""
+        af = self.af
+        t_wall0 = time.monotonic()
+        anchor_wall = t_wall0
+        anchor_sim = af.time_s
+        announced = False
+        try:
+            while self.running:
+                if self.duration_s is not None and af.time_s >= self.duration_s - 1e-9:
+                    break
+                imu, gps = af.sense()
+                frames = self._frames(imu, gps)
+                # pacing: this step's frames are due at anchor + (t - t0)/S
+                if self.speedup > 0:
+                    due = anchor_wall + (af.time_s - anchor_sim) / self.speedup
+                    now = time.monotonic()
+                    if now < due:
+                        time.sleep(due - now)
+                        now = time.monotonic()
+                    late = now - due
+                    if late > 0.25:  # a stall (autopilot paused): start a new schedule
+                        self.pacing.reanchors += 1
+                        anchor_wall, anchor_sim = now, af.time_s
+                        late = 0.0
+                    self.pacing.lateness_s.append(late)
+                self._drain()
+                self._send(frames)
+                # work that does not need this step's controls overlaps the autopilot's turn
+                self._after_step()
+                self._poll_control()
+                t_k, x_k = af.time_s, af.x
+                if self.free_run:
+                    ctl = self._free_run_controls()
+                    af.advance(ctl[0], ctl[1])
+                else:
+                    self.rx.expect(af.time_usec)
+                    wait0 = time.monotonic()
+                    last_send = wait0
+                    while self.running and self.rx.waiting:
+                        r, _, _ = select.select([self.sock, self.ctl], [], [], 0.05)
+                        if self.sock in r:
+                            had_peer = self.peer is not None
+                            self._drain()
+                            if not had_peer and self.peer is not None:
+                                self._send(frames)  # the autopilot just said hello
+                        if self.ctl in r:
+                            self._poll_control()
+                        if not self.rx.waiting:
+                            break
+                        now = time.monotonic()
+                        if not announced and now - wait0 > self.silence_notice_s:
+                            self.log(f"waiting for the autopilot: sim time held at "
+                                     f"{af.time_s:.4f} s (HIL on UDP {self.sock.getsockname()[1]})")
+                            announced = True
+                            self.wait_notices += 1
+                        if now - last_send > self.resend_s:
+                            self._send(frames)
+                            self.resends += 1
+                            last_send = now
+                    if not self.running:
+                        break
+                    if announced:
+                        self.log(f"autopilot answering, sim time runs from {af.time_s:.4f} s")
+                        announced = False
+                    c = self.rx.last_controls
+                    af.advance(c.controls, c.armed)
+                self.steps += 1
+                # record k: state, loads and wind at t_k, controls over [t_k, t_k + h)
+                self._pending = (t_k, x_k, af.loads(), af.last_cmd, af.wind_ned, af.faults_mask(),
+                                 af.extras())
+            self._after_step()
+        finally:
+            if self.truth is not None:
+                self.truth.close()
+        wall = time.monotonic() - t_wall0
+        summary = {"steps": self.steps, "sim_s": af.time_s, "wall_s": wall,
+                   "rtf": af.time_s / wall if wall > 0 else math.inf,
+                   "pacing": self.pacing.summary(), "link": self.rx.stats.as_dict(),
+                   "resends": self.resends, "crashed": af.ground.crashed}
+        return summary
+
+    def _after_step(self) -> None:
+        """Truth record and ground events of the step just taken (once per step)."""
+        rec = self._pending
+        if rec is None:
+            return
+        self._pending = None
+        af = self.af
+        if self.truth is not None:
+            self.truth.write(*rec)
+        events = af.ground.events
+        for e in events[self._seen_events:]:
+            self.log(f"ground: {e.kind} at {e.t_s:.2f} s"
+                     + (f", vertical speed {e.vertical_speed_m_s:.2f} m/s"
+                        if e.kind in ("touchdown", "hard_landing") else ""))
+        self._seen_events = len(events)
+
+    def _free_run_controls(self):
+        self._drain()
+        now = time.monotonic()
+        c = self._controls
+        if c is None or now - self._last_controls_wall > self.failsafe_s:
+            if not self._failsafe:
+                self.log("no controls: fail-safe (cyclic/pedal centred, collective min, engine off)")
+                self._failsafe = True
+            return FAILSAFE_CONTROLS, False
+        if self._failsafe:
+            self.log("controls back: fail-safe ended")
+            self._failsafe = False
+        return c.controls, c.armed
+
+    def stop(self) -> None:
+        self.running = False
+
+    def close(self) -> None:
+        for s in (self.sock, self.ctl):
+            try:
+                s.close()
+            except OSError:
+                pass
