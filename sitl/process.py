@@ -3,9 +3,9 @@
 Per 400 Hz step in lockstep (default, ARCHITECTURE §3):
 
 1. the airframe samples its sensors at the current sim time t_k;
-2. HIL_SENSOR (every step), HIL_GPS (when a fix is due, 4 Hz) and HIL_STATE_QUATERNION (truth,
-   every ``truth_every`` steps) go to the autopilot, one MAVLink frame per datagram, to the
-   address the autopilot last sent from;
+2. HIL_GPS (when a fix is due, 4 Hz), HIL_STATE_QUATERNION (truth, every ``truth_every``
+   steps) and, last, HIL_SENSOR (every step: the step's tick) go to the autopilot, one MAVLink
+   frame per datagram, to the address the autopilot last sent from;
 3. the SITL waits for HIL_ACTUATOR_CONTROLS stamped t_k. Sim time holds while it waits; after
    ``silence_notice_s`` of wall time it says so once, and every ``resend_s`` it sends the same
    frames again (a lost datagram does not hang the pair);
@@ -174,8 +174,10 @@ class SitlProcess:
 
     # --- the loop ----------------------------------------------------------------------------
     def _frames(self, imu, gps) -> list[bytes]:
+        """This step's frames; HIL_SENSOR goes last: it is the step's tick, so an autopilot that
+        answers it has already received the step's GPS fix (deterministic lockstep)."""
         af = self.af
-        frames = [self.enc.hil_sensor(*imu)]
+        frames = []
         if gps is not None:
             frames.append(self.enc.hil_gps(
                 gps.time_usec, gps.lat_deg, gps.lon_deg, gps.alt_m, gps.vn_m_s, gps.ve_m_s,
@@ -190,6 +192,7 @@ class SitlProcess:
             frames.append(self.enc.hil_state_quaternion(
                 af.time_usec, euler_to_quaternion(x[3], x[4], x[5]), x[6], x[7], x[8],
                 lat, lon, alt, vn, ve, vd, tas, tas, o[21], o[22], o[23]))
+        frames.append(self.enc.hil_sensor(*imu))
         return frames
 
     def run(self) -> dict:

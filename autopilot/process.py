@@ -1,0 +1,222 @@
+"""The autopilot process loop: lockstep HIL client of its SITL, flight core, GCS services.
+
+Per HIL_SENSOR sample (the SITL's step tick, sent after the step's HIL_GPS):
+queued GPS fixes -> navigation filter (IMU predict, baro and magnetometer updates when their
+``fields_updated`` bits say so) -> flight core -> HIL_ACTUATOR_CONTROLS stamped with the
+sample's time_usec. Every ``gcs_period_s`` of sim time the GCS server (MAVLink links,
+parameters, missions, telemetry) is polled with the vehicle status.
+
+Sim time comes only from the HIL stamps. If the SITL's time goes backwards (it restarted),
+the filter and flight core are rebuilt and the vehicle starts over on the ground.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import sys
+import time
+
+from autopilot.control.controller import ControlLimits
+from autopilot.control.design import LqrWeights, NominalDesignModel, design
+from autopilot.flight import FlightCore, FlightParams
+from autopilot.navigation.config import NavConfig
+from autopilot.navigation.ekf import NavFilter
+from sitl.common.frames import quaternion_to_euler
+from sitl.common.geodesy import LocalFrame
+from sitl.common.hil.codec import (
+    HIL_SENSOR_BARO,
+    HIL_SENSOR_MAG,
+    HilGpsFix,
+    HilSensorSample,
+    SensorReceiver,
+    autopilot_encoder,
+    sitl_identity,
+)
+from sitl.model.options import PHYSICAL
+
+#: LQR weights of the default design (see autopilot/control/design.py for the state order)
+DEFAULT_WEIGHTS = LqrWeights(
+    q_state=(1.0, 1.0, 1.0, 8.0, 8.0, 30.0, 0.5, 0.5, 5.0, 0.1, 0.1),
+    q_integral=(0.3, 0.3, 0.3, 2.0),
+    r_input=(3000.0, 3000.0, 600.0, 50.0),
+)
+
+
+class NavView:
+    """The navigation filter's current-time solution as the flight core reads it (cheap
+    properties, no covariance work)."""
+
+    __slots__ = ("pos_ned_m", "vel_ned_m_s", "euler_rad", "body_rate_rad_s")
+
+    def __init__(self, nav: NavFilter) -> None:
+        self.pos_ned_m = nav.pos_ned_m
+        self.vel_ned_m_s = nav.vel_ned_m_s
+        self.euler_rad = quaternion_to_euler(nav.q_wxyz)
+        self.body_rate_rad_s = nav.body_rate_rad_s
+
+
+class AutopilotProcess:
+    """One vehicle's autopilot (see module docstring)."""
+
+    def __init__(self, instance: int = 0, sitl_host: str = "127.0.0.1", sitl_port: int | None = None,
+                 flight_params: FlightParams | None = None, gcs_factory=None,
+                 gcs_period_s: float = 0.02, log=None, nav_config: NavConfig | None = None) -> None:
+        self.instance = instance
+        self.sitl_addr = (sitl_host, 4560 + instance if sitl_port is None else sitl_port)
+        self.log = log or (lambda m: print(f"[autopilot {instance}] {m}", file=sys.stderr, flush=True))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((sitl_host, 0))
+        self.sock.setblocking(False)
+        self.enc = autopilot_encoder(instance)
+        sysid, compid = sitl_identity(instance)
+        self.rx = SensorReceiver(sysid, compid)
+        self.flight_params = flight_params or FlightParams()
+        self.nav_config = nav_config or NavConfig()
+        self.limits = ControlLimits.from_actuators(PHYSICAL.limits)
+        self.schedule = design(NominalDesignModel(), weights=DEFAULT_WEIGHTS)
+        self.gcs_period_s = gcs_period_s
+        self.running = True
+        self._reset_vehicle()
+        self.gcs = gcs_factory(self) if gcs_factory is not None else None
+        self.steps = 0
+
+    def _reset_vehicle(self) -> None:
+        self.nav = NavFilter(self.nav_config)
+        self.flight = FlightCore(self.schedule, self.limits, self.flight_params)
+        self.origin: LocalFrame | None = None
+        self.last_t: float | None = None
+        self.last_gps: HilGpsFix | None = None
+        self.next_gcs_t = 0.0
+        self.last_sensor: HilSensorSample | None = None
+        self._next_status_t = 0.0
+        self._nav_ok = False
+
+    # ------------------------------------------------------------------ per sample
+    def handle_gps(self, fix: HilGpsFix) -> None:
+        self.last_gps = fix
+        if fix.fix_type < 3:
+            return
+        if self.origin is None:
+            self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
+            self.log(f"navigation origin {fix.lat_deg:.7f}, {fix.lon_deg:.7f}, {fix.alt_msl_m:.1f} m")
+        n, e, d = self.origin.lla_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
+        self.nav.update_gps(fix.time_usec * 1e-6, (n, e, d), (fix.vn_m_s, fix.ve_m_s, fix.vd_m_s))
+
+    def handle_sensor(self, s: HilSensorSample) -> list[float]:
+        t = s.time_usec * 1e-6
+        if self.last_t is not None and t <= self.last_t:
+            if t < self.last_t:
+                self.log(f"sim time went back ({self.last_t:.3f} -> {t:.3f} s): restarting")
+                self._reset_vehicle()
+            else:
+                return self.flight.controls  # duplicate (the SITL resent): same answer
+        dt = 0.0025 if self.last_t is None else t - self.last_t
+        self.last_t = t
+        self.last_sensor = s
+        nav = self.nav
+        nav.predict(t, (s.xgyro_rad_s, s.ygyro_rad_s, s.zgyro_rad_s), (s.xacc_m_s2, s.yacc_m_s2, s.zacc_m_s2))
+        if s.fields_updated & HIL_SENSOR_MAG:
+            nav.update_mag(t, (s.xmag_gauss, s.ymag_gauss, s.zmag_gauss))
+        if s.fields_updated & HIL_SENSOR_BARO and self.origin is not None:
+            nav.update_baro(t, s.pressure_alt_m - self.origin.alt_m)
+        if t >= self._next_status_t:  # filter health at 20 Hz (status() is not free)
+            st = nav.status(t)
+            self._nav_ok = st.healthy and st.aligned
+            self._next_status_t = t + 0.05
+        fix = self.last_gps.fix_type if self.last_gps is not None else 0
+        if not nav.initialised:  # not initialised yet: stay disarmed and safe
+            return [0.0, 0.0, -1.0, 0.0, 0.0]
+        return self.flight.update(t, dt, NavView(nav), self._nav_ok, fix)
+
+    # ------------------------------------------------------------------ loop
+    def hello(self) -> None:
+        try:
+            self.sock.sendto(self.enc.heartbeat(), self.sitl_addr)
+        except OSError:
+            pass
+
+    def run(self, until_s: float | None = None) -> None:
+        self.hello()
+        last_rx_wall = time.monotonic()
+        while self.running:
+            r, _, _ = select.select([self.sock], [], [], 0.2)
+            if not r:
+                if self.gcs is not None:
+                    self.gcs.poll(self.last_t or 0.0, self.status(), 0.0)
+                if time.monotonic() - last_rx_wall > 1.0:
+                    self.hello()  # the SITL learns (or re-learns) our address
+                    last_rx_wall = time.monotonic()
+                continue
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError, OSError):
+                    break
+                last_rx_wall = time.monotonic()
+                for m in self.rx.feed(data):
+                    if isinstance(m, HilGpsFix):
+                        self.handle_gps(m)
+                    elif isinstance(m, HilSensorSample):
+                        controls = self.handle_sensor(m)
+                        try:
+                            self.sock.sendto(self.enc.hil_actuator_controls(
+                                m.time_usec, controls, self.flight.armed), self.sitl_addr)
+                        except OSError:
+                            pass
+                        self.steps += 1
+                        t = m.time_usec * 1e-6
+                        if self.gcs is not None and t >= self.next_gcs_t:
+                            self.next_gcs_t = t + self.gcs_period_s
+                            self.gcs.poll(t, self.status(), 0.0)
+                        if until_s is not None and t >= until_s:
+                            self.running = False
+
+    def status(self):
+        """The flight core's VehicleStatus, completed with navigation and sensor data."""
+        s = self.flight.status
+        sol = self.nav.solution() if self.nav.initialised else None
+        st = self.nav.status(self.last_t or 0.0)
+        s.nav_healthy = st.healthy
+        s.nav_aligned = st.aligned
+        s.nav_reasons = st.reasons
+        if sol is not None:
+            s.position_ned_m = sol.pos_ned_m
+            s.velocity_ned_m_s = sol.vel_ned_m_s
+            s.euler_rad = sol.euler_rad
+            s.rates_rad_s = sol.body_rate_rad_s
+            if self.origin is not None:
+                lat, lon, alt = self.origin.ned_to_lla(*sol.pos_ned_m)
+                s.lat_deg, s.lon_deg, s.alt_msl_m = lat, lon, alt
+                s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m = (
+                    self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m)
+                hn, he, hd = self.flight.home_ned
+                s.home_lat_deg, s.home_lon_deg, s.home_alt_m = self.origin.ned_to_lla(hn, he, hd)
+                s.home_set = True
+                s.alt_rel_m = hd - sol.pos_ned_m[2]
+        ls = self.last_sensor
+        if ls is not None:
+            s.accel_m_s2 = (ls.xacc_m_s2, ls.yacc_m_s2, ls.zacc_m_s2)
+            s.gyro_rad_s = (ls.xgyro_rad_s, ls.ygyro_rad_s, ls.zgyro_rad_s)
+            s.mag_gauss = (ls.xmag_gauss, ls.ymag_gauss, ls.zmag_gauss)
+            s.pressure_hpa = ls.abs_pressure_hpa
+            s.temperature_c = ls.temperature_degc
+        g = self.last_gps
+        if g is not None:
+            s.gps_fix_type = g.fix_type
+            s.gps_satellites = g.satellites_visible
+            s.gps_lat_deg, s.gps_lon_deg, s.gps_alt_m = g.lat_deg, g.lon_deg, g.alt_msl_m
+            s.gps_eph, s.gps_epv = g.hdop, g.vdop
+            s.gps_vel_m_s = math.hypot(g.vn_m_s, g.ve_m_s)
+            s.gps_cog_deg = math.degrees(math.atan2(g.ve_m_s, g.vn_m_s)) % 360.0
+            s.gps_time_s = g.time_usec * 1e-6
+        return s
+
+    def stop(self) -> None:
+        self.running = False
+
+    def close(self) -> None:
+        if self.gcs is not None:
+            self.gcs.close()
+        self.sock.close()
