@@ -30,6 +30,8 @@ from autopilot.vehicle_api import MODES, CommandResult, VehicleStatus
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS = 0, 1, 2, 3, 4, 5
 SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
 
+G = 9.81
+
 FLYABLE_MODES = {"GUIDED", "LOITER", "RTL", "LAND", "AUTO", "STABILIZE", "ALT_HOLD", "POSHOLD",
                  "BRAKE"}
 
@@ -94,6 +96,8 @@ class FlightCore:
         self.fix_type = 0
         self.controls = [0.0, 0.0, -1.0, 0.0, 0.0]
         self.mission_runner = None  # AUTO executes this (set by the process; see auto.py)
+        self._prev_vel_ref = None
+        self._acc_ff = [0.0, 0.0, 0.0]
 
     # ------------------------------------------------------------------ helpers
     def _text(self, sev: int, text: str) -> None:
@@ -345,6 +349,14 @@ class FlightCore:
             self._fill_status()
             return self.controls
         vel_ref = self._velocity_reference(dt)
+        # acceleration demand (NED) from the slewed velocity reference, low-passed
+        if self._prev_vel_ref is None:
+            self._prev_vel_ref = vel_ref
+        k = min(1.0, dt / 0.1)
+        for i in range(3):
+            a = (vel_ref[i] - self._prev_vel_ref[i]) / dt
+            self._acc_ff[i] += k * (a - self._acc_ff[i])
+        self._prev_vel_ref = vel_ref
         # yaw reference
         desired = self.target_yaw
         if desired is None and self.yaw_rate_target is not None:
@@ -370,8 +382,13 @@ class FlightCore:
         w_m = (cf * st * cp + sf * sp) * v[0] + (cf * st * sp - sf * cp) * v[1] + cf * ct * v[2]
         airborne = not self.landed
         sched = max(0.0, min(20.0, math.hypot(vn, ve) if ub > 0 else 0.0))
+        an, ae = self._acc_ff[0], self._acc_ff[1]
+        a_fwd = an * cp + ae * sp
+        a_right = -an * sp + ae * cp
+        att_ff = (math.atan2(a_right, G), -math.atan2(a_fwd, G)) if airborne else (0.0, 0.0)
         delta = self.ctl.update(dt, (u_m, v_m, w_m), euler, nav.body_rate_rad_s, (ub, vb, wb),
-                                self.psi_ref, integrate=airborne, schedule_speed=sched)
+                                self.psi_ref, integrate=airborne, schedule_speed=sched,
+                                attitude_ff=att_ff)
         self._check_liftoff_touchdown(dt)
         self.controls = self._to_hil(delta, self.spool)
         self._fill_status()

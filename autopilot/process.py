@@ -37,10 +37,13 @@ from sitl.common.hil.codec import (
 from sitl.model.options import PHYSICAL
 
 #: LQR weights of the default design (see autopilot/control/design.py for the state order)
+#: (tuned on the nonlinear model in closed loop with the EKF: heave weight limited by the
+#: rotor-speed/governor coupling the design model does not contain -- stronger heave gains
+#: (R_col 100) limit-cycle on the collective)
 DEFAULT_WEIGHTS = LqrWeights(
-    q_state=(1.0, 1.0, 1.0, 8.0, 8.0, 30.0, 0.5, 0.5, 5.0, 0.1, 0.1),
-    q_integral=(0.3, 0.3, 0.3, 2.0),
-    r_input=(3000.0, 3000.0, 600.0, 50.0),
+    q_state=(1.0, 1.0, 4.0, 8.0, 8.0, 30.0, 0.5, 0.5, 5.0, 0.1, 0.1),
+    q_integral=(0.3, 0.3, 1.0, 2.0),
+    r_input=(3000.0, 3000.0, 300.0, 50.0),
 )
 
 

@@ -31,6 +31,11 @@ class ControlLimits:
     col_rad: tuple[float, float] = (-0.1, 0.25)
     ped_rad: tuple[float, float] = (-0.5, 0.5)
     integrator_max: tuple[float, float, float, float] = (8.0, 8.0, 8.0, 2.0)
+    #: velocity errors fed to the LQR are clipped to this (m/s): bounds the attitude a large
+    #: velocity step asks for; the guidance slews its references at the acceleration limit
+    vel_error_max: float = 3.0
+    #: bound on the attitude feed-forward (rad)
+    attitude_ff_max: float = 0.35
 
     @classmethod
     def from_actuators(cls, lim) -> ControlLimits:
@@ -98,14 +103,23 @@ class Controller:
 
     def update(self, dt: float, uvw: Sequence[float], euler: Sequence[float], pqr: Sequence[float],
                vel_ref_body: Sequence[float], psi_ref: float, integrate: bool = True,
-               schedule_speed: float | None = None) -> list[float]:
+               schedule_speed: float | None = None,
+               attitude_ff: tuple[float, float] = (0.0, 0.0)) -> list[float]:
         """Blade pitches (rad) for the current state; ``vel_ref_body`` is the velocity reference
-        rotated into body axes (m/s). ``integrate`` False freezes the integrators."""
+        rotated into body axes (m/s). ``integrate`` False freezes the integrators.
+        ``attitude_ff`` (roll, pitch offsets, rad) is the attitude an acceleration demand needs:
+        added to the trim attitude so the loop does not resist the manoeuvre it was asked for."""
         self._select(uvw[0] if schedule_speed is None else schedule_speed)
         x0 = self._x0
+        lim_v = self.limits.vel_error_max
+        lim_a = self.limits.attitude_ff_max
+        eu, ev, ew = (min(lim_v, max(-lim_v, uvw[i] - vel_ref_body[i])) for i in range(3))
+        ff_phi = min(lim_a, max(-lim_a, attitude_ff[0]))
+        ff_theta = min(lim_a, max(-lim_a, attitude_ff[1]))
         e = (
-            uvw[0] - vel_ref_body[0], uvw[1] - vel_ref_body[1], uvw[2] - vel_ref_body[2],
-            euler[0] - x0[3], euler[1] - x0[4], wrap_pi(euler[2] - psi_ref),
+            eu, ev, ew,
+            euler[0] - x0[3] - ff_phi, euler[1] - x0[4] - ff_theta,
+            wrap_pi(euler[2] - psi_ref),
             pqr[0], pqr[1], pqr[2], self.a1_hat - x0[9], self.b1_hat - x0[10],
         )
         z = self.z
