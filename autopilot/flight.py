@@ -57,6 +57,7 @@ class FlightParams:
     face_travel_m: float = 5.0  # legs longer than this turn the nose along the track
     max_speed: float = 20.0
     velocity_timeout_s: float = 3.0  # GUIDED velocity targets expire like ArduPilot's
+    max_tilt_rad: float = math.radians(30.0)  # ANGLE_MAX: bound on the attitude feed-forward
 
 
 class FlightCore:
@@ -386,6 +387,8 @@ class FlightCore:
         a_fwd = an * cp + ae * sp
         a_right = -an * sp + ae * cp
         att_ff = (math.atan2(a_right, G), -math.atan2(a_fwd, G)) if airborne else (0.0, 0.0)
+        tilt = self.p.max_tilt_rad
+        att_ff = (max(-tilt, min(tilt, att_ff[0])), max(-tilt, min(tilt, att_ff[1])))
         delta = self.ctl.update(dt, (u_m, v_m, w_m), euler, nav.body_rate_rad_s, (ub, vb, wb),
                                 self.psi_ref, integrate=airborne, schedule_speed=sched,
                                 attitude_ff=att_ff)

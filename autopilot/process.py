@@ -60,6 +60,20 @@ class NavView:
         self.body_rate_rad_s = nav.body_rate_rad_s
 
 
+class _VehicleProxy:
+    """The GCS's handle on the vehicle: forwards to the current flight core (which a reboot
+    replaces) and converts geodetic targets with the navigation origin."""
+
+    def __init__(self, proc: AutopilotProcess) -> None:
+        self._proc = proc
+
+    def __getattr__(self, name):
+        return getattr(self._proc.flight, name)
+
+    def goto_global(self, lat_deg, lon_deg, alt_rel_m, yaw_rad=None):
+        return self._proc.goto_global(lat_deg, lon_deg, alt_rel_m, yaw_rad)
+
+
 class AutopilotProcess:
     """One vehicle's autopilot (see module docstring)."""
 
@@ -81,6 +95,9 @@ class AutopilotProcess:
         self.schedule = design(NominalDesignModel(), weights=DEFAULT_WEIGHTS)
         self.gcs_period_s = gcs_period_s
         self.running = True
+        self.mission_store = None
+        self._reboot = False
+        self.vehicle = _VehicleProxy(self)
         self._reset_vehicle()
         self.gcs = gcs_factory(self) if gcs_factory is not None else None
         self.steps = 0
@@ -88,6 +105,8 @@ class AutopilotProcess:
     def _reset_vehicle(self) -> None:
         self.nav = NavFilter(self.nav_config)
         self.flight = FlightCore(self.schedule, self.limits, self.flight_params)
+        if self.mission_store is not None:
+            self.attach_missions(self.mission_store)
         self.origin: LocalFrame | None = None
         self.last_t: float | None = None
         self.last_gps: HilGpsFix | None = None
@@ -95,6 +114,34 @@ class AutopilotProcess:
         self.last_sensor: HilSensorSample | None = None
         self._next_status_t = 0.0
         self._nav_ok = False
+
+    def attach_missions(self, store) -> None:
+        """AUTO flies the mission in ``store`` (a :class:`MissionStore`)."""
+        from autopilot.auto import MissionRunner
+
+        self.mission_store = store
+        self.flight.mission_runner = MissionRunner(store, self.to_ned)
+
+    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float] | None:
+        """Geodetic (alt MSL) to the navigation frame; None before the origin is known."""
+        if self.origin is None:
+            return None
+        return self.origin.lla_to_ned(lat_deg, lon_deg, alt_m)
+
+    def home_alt_msl(self) -> float:
+        return self.origin.alt_m - self.flight.home_ned[2] if self.origin is not None else 0.0
+
+    def goto_global(self, lat_deg, lon_deg, alt_rel_m, yaw_rad=None):
+        from autopilot.vehicle_api import CommandResult
+
+        ned = self.to_ned(lat_deg, lon_deg, alt_rel_m + self.home_alt_msl())
+        if ned is None:
+            return CommandResult(1, "no position yet")
+        return self.flight.goto_ned(*ned, yaw_rad)
+
+    def request_reboot(self) -> None:
+        """PREFLIGHT_REBOOT_SHUTDOWN: restart the flight software at the next sample."""
+        self._reboot = True
 
     # ------------------------------------------------------------------ per sample
     def handle_gps(self, fix: HilGpsFix) -> None:
@@ -109,6 +156,10 @@ class AutopilotProcess:
 
     def handle_sensor(self, s: HilSensorSample) -> list[float]:
         t = s.time_usec * 1e-6
+        if self._reboot:
+            self._reboot = False
+            self.log("reboot: restarting the navigation filter and flight core")
+            self._reset_vehicle()
         if self.last_t is not None and t <= self.last_t:
             if t < self.last_t:
                 self.log(f"sim time went back ({self.last_t:.3f} -> {t:.3f} s): restarting")

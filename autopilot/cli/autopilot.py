@@ -36,12 +36,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--instance must be 0..200")
     gcs_factory = None
     if not args.no_gcs:
-        try:
-            from autopilot.vehicle_services import make_gcs_factory
-        except ImportError:  # the GCS layer is optional while it is being built
-            make_gcs_factory = None
-        if make_gcs_factory is not None:
-            gcs_factory = make_gcs_factory(args.instance, args.state_dir, args.log_dir, args.mavlink)
+        from autopilot.vehicle_services import make_gcs_factory
+
+        gcs_factory = make_gcs_factory(args.instance, args.state_dir, args.log_dir, args.mavlink)
     try:
         proc = AutopilotProcess(args.instance, gcs_factory=gcs_factory)
     except OSError as exc:

@@ -12,7 +12,8 @@ Endpoints (ARCHITECTURE §4; pymavlink URL syntax, ``--mavlink URL``):
 * ``udpin:HOST:PORT`` (also ``udp:``) - we bind HOST:PORT and answer the address the last
   datagram came from (pymavlink ``udpin`` semantics); nothing is sent before a peer is heard.
 
-An empty HOST means 127.0.0.1 (listening sockets bind to loopback unless asked otherwise).
+An empty HOST means 127.0.0.1 (listening sockets bind to loopback unless asked otherwise);
+PORT 0 on ``tcpin``/``udpin`` binds an ephemeral port (see ``TcpServer.address``).
 ``tcp:`` (outbound TCP client) and ``udpbcast:`` are not supported (ValueError).
 
 Per link: its own pymavlink parser (``ardupilotmega`` MAVLink 2 dialect,
@@ -89,9 +90,10 @@ def parse_url(url: str) -> Endpoint:
         port = int(port_text)
     except ValueError:
         raise ValueError(f"MAVLink URL {url!r}: port {port_text!r} is not a number") from None
-    if not 0 < port < 65536:
+    kind = _KINDS[kind]
+    if not 0 <= port < 65536 or (port == 0 and kind == "udpout"):
         raise ValueError(f"MAVLink URL {url!r}: port {port} out of range")
-    return Endpoint(_KINDS[kind], host or LOOPBACK, port)
+    return Endpoint(kind, host or LOOPBACK, port)
 
 
 def _new_parser() -> mavlink2.MAVLink:
