@@ -264,7 +264,7 @@ class SitlProcess:
                     af.advance(c.controls, c.armed)
                 self.steps += 1
                 # record k: state, loads and wind at t_k, controls over [t_k, t_k + h)
-                self._pending = (t_k, x_k, af.loads(), af.last_cmd, af.wind_ned, af.faults_mask(),
+                self._pending = (t_k, x_k, af.loads(), af.applied_cmd(), af.wind_ned, af.faults_mask(),
                                  af.extras())
             self._after_step()
         finally:

@@ -195,7 +195,9 @@ class Fault:
     def end_time_s(self, start_s: float) -> float | None:
         """Sim time the fault ends if it started at ``start_s`` (None: until cleared)."""
         if self.duration_s is not None:
-            return start_s + self.duration_s
+            # to the microsecond: sim time advances in whole microseconds, and 0.1 + 0.05
+            # must end at the step stamped 150000 us, not one after it
+            return round((start_s + self.duration_s) * 1e6) / 1e6
         return self.until_s
 
 

@@ -2,18 +2,36 @@
 
 It binds an ephemeral UDP port, says HEARTBEAT to the SITL's HIL port, and answers every
 HIL_SENSOR with HIL_ACTUATOR_CONTROLS stamped with the sample's time_usec.
+
+:meth:`LockstepClient.fly` returns at the first sample stamped at or after its target time and
+leaves that sample unanswered (the SITL holds sim time there, so a test can look at it, send a
+control command or stay silent); the next :meth:`~LockstepClient.fly` answers it first. When the
+SITL resends a sample the client has already answered (the answer was lost), the client sends
+its last answer again, so a lost datagram does not hang the pair.
+
+:func:`control_command` talks to the SITL's text control socket (UDP 4660 + N).
 """
 
 from __future__ import annotations
 
+import json
 import select
 import socket
 import time
 from collections.abc import Callable
 
 from sitl.common.hil.codec import (
-    HilGpsFix, HilSensorSample, HilStateQuaternion, SensorReceiver, autopilot_encoder,
+    HilGpsFix,
+    HilSensorSample,
+    HilStateQuaternion,
+    SensorReceiver,
+    autopilot_encoder,
 )
+
+CONTROL_BASE_PORT = 4660
+
+#: rotor stopped: cyclic and pedal centred, collective at its minimum, engine off
+PARKED_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
 
 
 class LockstepClient:
@@ -26,9 +44,25 @@ class LockstepClient:
         self.sensors: list[HilSensorSample] = []
         self.gps: list[HilGpsFix] = []
         self.truth: list[HilStateQuaternion] = []
+        #: time_usec of the HIL_SENSOR sample :meth:`fly` returned at and left unanswered
+        self.pending_usec: int | None = None
+        #: time_usec of the last sample answered (-1: none yet)
+        self.answered_usec = -1
+        #: answers sent again because the SITL resent an already answered sample
+        self.reanswers = 0
+        self._last_answer: bytes | None = None
 
     def hello(self) -> None:
         self.sock.sendto(self.enc.heartbeat(), self.addr)
+
+    def _keep(self, msgs: list) -> None:
+        for m in msgs:
+            if isinstance(m, HilSensorSample):
+                self.sensors.append(m)
+            elif isinstance(m, HilGpsFix):
+                self.gps.append(m)
+            elif isinstance(m, HilStateQuaternion):
+                self.truth.append(m)
 
     def receive(self, timeout_s: float) -> list:
         """Messages that arrive within ``timeout_s`` (returns at the first datagram batch)."""
@@ -38,33 +72,97 @@ class LockstepClient:
             data, _ = self.sock.recvfrom(65536)
             out += self.rx.feed(data)
             r, _, _ = select.select([self.sock], [], [], 0)
-        for m in out:
-            if isinstance(m, HilSensorSample):
-                self.sensors.append(m)
-            elif isinstance(m, HilGpsFix):
-                self.gps.append(m)
-            elif isinstance(m, HilStateQuaternion):
-                self.truth.append(m)
+        self._keep(out)
         return out
 
-    def fly(self, until_usec: int, controls: Callable[[int], tuple] = lambda t: (0.0, 0.0, -1.0, 0.0, 0.0),
-            armed: bool = False, wall_timeout_s: float = 60.0) -> int:
-        """Answer HIL_SENSOR samples until one stamped >= ``until_usec``; returns its time."""
+    def answer(self, time_usec: int, controls: tuple | list, armed: bool) -> None:
+        """Send HIL_ACTUATOR_CONTROLS for the sample stamped ``time_usec``."""
+        frame = self.enc.hil_actuator_controls(time_usec, controls, armed)
+        self.sock.sendto(frame, self.addr)
+        self._last_answer = frame
+        self.answered_usec = time_usec
+        if self.pending_usec is not None and time_usec >= self.pending_usec:
+            self.pending_usec = None
+
+    def fly(self, until_usec: int, controls: Callable[[int], tuple] = lambda t: PARKED_CONTROLS,
+            armed: bool | Callable[[int], bool] = False, wall_timeout_s: float = 60.0) -> int:
+        """Answer HIL_SENSOR samples until one stamped >= ``until_usec``; returns its time and
+        leaves it unanswered (see the module docstring). ``controls(time_usec)`` gives the
+        controls for a sample; ``armed`` is a flag or a function of time_usec."""
         deadline = time.monotonic() + wall_timeout_s
-        self.hello()
-        last = -1
+        armed_of = armed if callable(armed) else (lambda t, a=bool(armed): a)
+        last = self.answered_usec
+        if self.pending_usec is not None:
+            if self.pending_usec >= until_usec:
+                return self.pending_usec
+            last = self.pending_usec
+            self.answer(last, controls(last), armed_of(last))
+        else:
+            self.hello()
         while time.monotonic() < deadline:
+            stale0 = self.rx.stats.stale
             msgs = self.receive(0.5)
-            if not msgs:
-                self.hello()
-                continue
+            new = False
             for m in msgs:
                 if isinstance(m, HilSensorSample) and m.time_usec > last:
+                    new = True
                     last = m.time_usec
                     if last >= until_usec:
+                        self.pending_usec = last
                         return last
-                    self.sock.sendto(self.enc.hil_actuator_controls(last, controls(last), armed), self.addr)
+                    self.answer(last, controls(last), armed_of(last))
+            if not new:
+                if self.rx.stats.stale > stale0 and self._last_answer is not None:
+                    self.sock.sendto(self._last_answer, self.addr)  # the SITL resent: ours was lost
+                    self.reanswers += 1
+                elif not msgs:
+                    self.hello()
         raise TimeoutError(f"SITL did not reach {until_usec} us (last {last})")
+
+    def listen(self, duration_s: float) -> list[tuple[float, object]]:
+        """Stay silent for ``duration_s`` of wall time; return every message that arrived as
+        ``(wall time s, message)``, repeats included (each datagram is decoded on its own, so
+        a resent sample shows up again with its stamp). New messages are also kept as usual."""
+        out: list[tuple[float, object]] = []
+        end = time.monotonic() + duration_s
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return out
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                continue
+            data, _ = self.sock.recvfrom(65536)
+            now = time.monotonic()
+            out += [(now, m) for m in SensorReceiver().feed(data)]
+            self._keep(self.rx.feed(data))
 
     def close(self) -> None:
         self.sock.close()
+
+
+def control_command(instance: int, text: str, timeout_s: float = 3.0, host: str = "127.0.0.1",
+                    port: int | None = None) -> str:
+    """Send one command to the SITL's control socket (UDP 4660 + N) and return its reply.
+    ``status`` is sent again every 0.5 s until answered; other commands (not idempotent:
+    ``fault``) are sent once."""
+    addr = (host, CONTROL_BASE_PORT + instance if port is None else port)
+    repeat = text.strip() == "status"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        deadline = time.monotonic() + timeout_s
+        s.sendto(text.encode(), addr)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no reply to {text!r} from {addr}")
+            r, _, _ = select.select([s], [], [], min(0.5, left) if repeat else left)
+            if r:
+                return s.recvfrom(65536)[0].decode("utf-8", "replace")
+            if repeat:
+                s.sendto(text.encode(), addr)
+
+
+def control_status(instance: int, timeout_s: float = 3.0, port: int | None = None) -> dict:
+    """The SITL's ``status`` reply, parsed."""
+    return json.loads(control_command(instance, "status", timeout_s, port=port))

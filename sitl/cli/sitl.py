@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -50,8 +51,18 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not 0 <= args.instance <= 200:
         ap.error("--instance must be 0..200")
-    if args.speedup < 0:
-        ap.error("--speedup must be >= 0")
+    if not (math.isfinite(args.speedup) and args.speedup >= 0):
+        ap.error("--speedup must be a finite number >= 0")
+    if not (math.isfinite(args.truth_rate) and 0 < args.truth_rate <= 400):
+        ap.error("--truth-rate must be in (0, 400] Hz")
+    if args.seed < 0 or args.seed >= 2**63:
+        ap.error("--seed must be a non-negative integer")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
+        ap.error("--duration must be a finite number of seconds >= 0")
+    for name in ("hil_port", "control_port"):
+        port = getattr(args, name)
+        if port is not None and not 1 <= port <= 65535:
+            ap.error(f"--{name.replace('_', '-')} must be a port number 1..65535")
     scenario = None
     sensor_cfg = SensorSuiteConfig()
     if args.scenario:
@@ -69,12 +80,18 @@ def main(argv: list[str] | None = None) -> int:
             home = Home(*vals) if len(vals) in (3, 4) else None
         except ValueError:
             home = None
-        if home is None:
-            ap.error("--home takes LAT,LON,ALT[,HEADING]")
+        if home is None or not all(math.isfinite(v) for v in vals):
+            ap.error("--home takes LAT,LON,ALT[,HEADING] (finite numbers)")
+        if not (-90.0 <= home.lat_deg <= 90.0 and -180.0 <= home.lon_deg <= 180.0
+                and -500.0 <= home.alt_m <= 9000.0):
+            ap.error("--home latitude must be -90..90, longitude -180..180, altitude -500..9000 m")
     airframe = SimulatedAirframe(scenario, seed=args.seed, home=home, sensor_config=sensor_cfg)
     truth_path = None
     if not args.no_truth_log:
-        os.makedirs(args.log_dir, exist_ok=True)
+        try:
+            os.makedirs(args.log_dir, exist_ok=True)
+        except OSError as exc:
+            ap.error(f"--log-dir {args.log_dir!r} is not usable: {exc}")
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         truth_path = os.path.join(args.log_dir, f"sitl-{args.instance}-seed{args.seed}-{stamp}.truth")
     duration = args.duration
@@ -85,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                            port=args.hil_port, control_port=args.control_port,
                            truth_path=truth_path, truth_every=round(400 / max(args.truth_rate, 1e-3)),
                            duration_s=duration)
-    except OSError as exc:
-        print(f"xcell-sitl: cannot bind the HIL or command port: {exc}", file=sys.stderr)
+    except (OSError, OverflowError, ValueError) as exc:
+        print(f"xcell-sitl: cannot start (HIL/command port or truth log): {exc}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, lambda *_: proc.stop())
     signal.signal(signal.SIGINT, lambda *_: proc.stop())

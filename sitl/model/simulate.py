@@ -94,10 +94,12 @@ def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float,
         i = SERVO0
         for (eff, bias, stuck, lo, hi, dmax, ph, gh, pmr, gmr), c in zip(consts, cmds):
             if stuck == stuck:
+                # the servo sits at the stuck position: its state says so, so that clearing
+                # the fault starts from there (no jump back to the pre-fault position)
                 p0.append(stuck)
                 pm.append(stuck)
                 p1.append(stuck)
-                new += (x[i], x[i + 1], x[i + 2])
+                new += (stuck, stuck, 0.0)
                 i += 3
                 continue
             c = eff * c + bias

@@ -185,6 +185,18 @@ class SimulatedAirframe:
     def velocity_ned(self) -> tuple[float, float, float]:
         return self._vel_ned
 
+    def applied_cmd(self) -> tuple[float, ...]:
+        """The servo commands after the actuator faults (effectiveness, bias, stuck: rad) and
+        the engine command of the last step -- what the servos were driven with."""
+        c = self.last_cmd
+        acts = self.model.faults.actuators
+        out = []
+        for ch in range(4):
+            f = acts[ch]
+            out.append(f.stuck_rad if f.stuck_rad == f.stuck_rad else f.effectiveness * c[ch] + f.bias_rad)
+        out.append(c[4])
+        return tuple(out)
+
     def loads(self) -> tuple[float, ...]:
         """X Y Z L M N (body, N and N m) at the current step (after :meth:`sense`)."""
         return tuple(self._out[_O_LOADS:_O_LOADS + 6])

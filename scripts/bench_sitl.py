@@ -1,0 +1,417 @@
+#!/usr/bin/env python3
+"""Benchmark of the ``xcell-sitl`` process: lockstep speed and pacing lateness, on this machine.
+
+Measures in one run:
+
+* the machine (CPU model, cores, Python, platform, date, load average before and after);
+* **lockstep speed**: one ``xcell-sitl --speedup 0`` with an actuator-echo client written here
+  (raw UDP socket, the codec's ``SensorReceiver``, every HIL_ACTUATOR_CONTROLS frame encoded
+  before the clock starts), over ``--lockstep-seconds`` of sim time, twice: parked on the
+  ground (rotor stopped) and in flight (engine on, collective down for 2.5 s while the rotor
+  spools up, lift-off on trim collective + 0.3 for 1 s, then the open-loop hover trim; the
+  airborne fraction is reported from the truth log). Real-time factor = sim s / wall s between
+  the client's first and last HIL_SENSOR;
+* **pacing lateness** at ``--speedup 1`` with 1, 4 and 8 instances running together, each with
+  its own echo client in its own process, over ``--pacing-seconds`` of sim time: p50/p99/max
+  from each SITL's final JSON summary (the SITL measures how late each step's frames leave
+  against the real-time schedule);
+* the requirements ">= 20x real time for one lockstep instance" (the parked run) and
+  "lateness p99 < 2 ms with 4 instances" (the worst of the 4) as PASS/FAIL lines
+  (informational: exit code 0 either way unless ``--strict``).
+
+Instances start at ``--base-instance`` (default 70, away from a developer's 0..9 and the
+tests' 20..60); busy ports are skipped. Truth logs go to a temporary directory. Every process
+the benchmark starts is stopped before it exits.
+
+Usage: ``.venv/bin/python scripts/bench_sitl.py [--lockstep-seconds 20] [--pacing-seconds 15]
+[--instances 1,4,8] [--json] [--quick] [--strict]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import multiprocessing
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REQ_LOCKSTEP_RTF = 20.0
+REQ_PACING_P99_MS = 2.0
+REQ_PACING_INSTANCES = 4
+STEP_US = 2500  # 400 Hz (ARCHITECTURE §3)
+SPOOL_S, CLIMB_S, CLIMB_EXTRA = 2.5, 1.0, 0.3
+
+
+# ----------------------------------------------------------------------------- machine
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _loadavg() -> list[float]:
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return []
+
+
+def machine_info() -> dict:
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count() or 0
+    return {"cpu_model": _cpu_model(), "cores_logical": os.cpu_count() or 0, "cores_usable": usable,
+            "python": f"{platform.python_implementation()} {platform.python_version()}",
+            "platform": platform.platform(),
+            "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "loadavg_start": _loadavg()}
+
+
+# ----------------------------------------------------------------------------- control streams
+
+def parked_controls(n_steps: int) -> list[tuple[tuple[float, ...], bool]]:
+    """Rotor stopped: cyclic and pedal centred, collective down, engine off, disarmed."""
+    return [((0.0, 0.0, -1.0, 0.0, 0.0), False)] * n_steps
+
+
+def flight_controls(n_steps: int) -> list[tuple[tuple[float, ...], bool]]:
+    """Spool-up with collective down, lift-off on trim collective + 0.3, then the hover trim."""
+    from sitl.model.options import PHYSICAL
+    from sitl.model.trim import trim
+
+    tr = trim(PHYSICAL, 0.0)
+    limits = PHYSICAL.limits.ranges()
+    lon, lat, col, ped = (2.0 * (d - lo) / (hi - lo) - 1.0 for d, (lo, hi) in zip(tr.controls[:4], limits))
+    out = []
+    for k in range(n_steps):
+        t = k * STEP_US * 1e-6
+        c = -1.0 if t < SPOOL_S else (col + CLIMB_EXTRA if t < SPOOL_S + CLIMB_S else col)
+        out.append(((lon, lat, c, ped, tr.engine_command), True))
+    return out
+
+
+# ----------------------------------------------------------------------------- echo client
+
+def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=None, go=None,
+                timeout_s: float = 120.0) -> dict:
+    """Answer HIL_SENSOR k = 0 .. n_steps-1 with pre-encoded controls; returns the wall time
+    between the first and the last sample and counts. It says HEARTBEAT every 10 ms until the
+    first sample arrives. For process use: ``ready`` (queue) gets the instance once the frames
+    are encoded, then the client waits for ``go`` (event); ``result`` (queue) gets the result."""
+    from sitl.common.hil.codec import HilSensorSample, SensorReceiver, autopilot_encoder
+
+    enc = autopilot_encoder(instance)
+    stream = flight_controls(n_steps) if profile == "flight" else parked_controls(n_steps)
+    frames = [enc.hil_actuator_controls(k * STEP_US, c, armed) for k, (c, armed) in enumerate(stream)]
+    addr = ("127.0.0.1", 4560 + instance)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    rx = SensorReceiver()
+    feed, recv, send, sample_type = rx.feed, sock.recv, sock.sendto, HilSensorSample
+    hello = enc.heartbeat()
+    if ready is not None:
+        ready.put(instance)
+    if go is not None and not go.wait(timeout_s):
+        raise TimeoutError(f"instance {instance}: no go")
+    send(hello, addr)
+    sock.settimeout(0.01)
+    last = -1
+    t_first = t_last = None
+    deadline = time.monotonic() + timeout_s
+    answered = 0
+    try:
+        while last < n_steps - 1:
+            try:
+                data = recv(65536)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"instance {instance}: stuck at step {last}") from None
+                send(frames[last] if last >= 0 else hello, addr)  # lost datagram or no peer yet
+                continue
+            for m in feed(data):
+                if type(m) is sample_type:
+                    k = m.time_usec // STEP_US
+                    if t_first is None:
+                        t_first = time.perf_counter()
+                        sock.settimeout(0.5)
+                    send(frames[k], addr)
+                    answered += 1
+                    last = k
+        t_last = time.perf_counter()
+        # the SITL ends the run (its --duration) after this answer; drain until it is quiet
+        sock.settimeout(0.05)
+        try:
+            while True:
+                recv(65536)
+        except (TimeoutError, OSError):
+            pass
+    finally:
+        sock.close()
+    out = {"instance": instance, "steps": answered, "wall_s": t_last - t_first,
+           "sim_s": (n_steps - 1) * STEP_US * 1e-6}
+    if result is not None:
+        result.put(out)
+    return out
+
+
+# ----------------------------------------------------------------------------- SITL processes
+
+def sitl_command() -> list[str]:
+    exe = Path(sys.executable).with_name("xcell-sitl")
+    if exe.exists():
+        return [str(exe)]
+    found = shutil.which("xcell-sitl")
+    return [found] if found else [sys.executable, "-m", "sitl.cli.sitl"]
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+class Sitl:
+    """One xcell-sitl subprocess; stdout and stderr are drained by threads (never blocking it)."""
+
+    def __init__(self, instance: int, speedup: float, duration_s: float, log_dir: str) -> None:
+        self.instance = instance
+        argv = [*sitl_command(), "--instance", str(instance), "--speedup", f"{speedup:g}",
+                "--duration", f"{duration_s:.6f}", "--log-dir", log_dir]
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.stderr: list[str] = []
+        self.stdout: list[str] = []
+        self.ready = threading.Event()
+        self._threads = [threading.Thread(target=self._drain_stderr, daemon=True),
+                         threading.Thread(target=self._drain_stdout, daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _drain_stderr(self) -> None:
+        for line in self.proc.stderr:
+            self.stderr.append(line.rstrip())
+            if "X-Cell SITL instance" in line:
+                self.ready.set()
+        self.ready.set()
+
+    def _drain_stdout(self) -> None:
+        for line in self.proc.stdout:
+            if line.strip():
+                self.stdout.append(line.strip())
+
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        if not self.ready.wait(timeout_s) or self.proc.poll() is not None:
+            raise RuntimeError(f"xcell-sitl {self.instance} did not start:\n" + "\n".join(self.stderr))
+
+    def summary(self, timeout_s: float = 60.0) -> dict:
+        """The final JSON line of stdout, once the SITL has ended its run (--duration)."""
+        self.proc.wait(timeout_s)
+        for t in self._threads:
+            t.join(5.0)
+        if self.proc.returncode != 0 or not self.stdout:
+            raise RuntimeError(f"xcell-sitl {self.instance} exited {self.proc.returncode}:\n"
+                               + "\n".join(self.stderr))
+        return json.loads(self.stdout[-1])
+
+    def kill(self) -> None:
+        p = self.proc
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(3.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5.0)
+        for s in (p.stdout, p.stderr):
+            if s is not None and not s.closed:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+
+
+def free_instances(n: int, base: int) -> list[int]:
+    out = []
+    k = base
+    while len(out) < n:
+        if k > 200:
+            raise RuntimeError(f"not enough free SITL instance numbers from {base}")
+        if _port_free(4560 + k) and _port_free(4660 + k):
+            out.append(k)
+        k += 1
+    return out
+
+
+# ----------------------------------------------------------------------------- measurements
+
+def lockstep_run(profile: str, seconds: float, base: int, log_dir: str) -> dict:
+    """One instance at --speedup 0 with the echo client in this process."""
+    n = round(seconds * 1e6 / STEP_US)
+    (inst,) = free_instances(1, base)
+    sitl = Sitl(inst, 0.0, n * STEP_US * 1e-6, os.path.join(log_dir, f"lockstep-{profile}"))
+    try:
+        sitl.wait_ready()
+        res = echo_client(inst, n, profile)
+        summ = sitl.summary()
+    finally:
+        sitl.kill()
+    out = {"profile": profile, "sim_s": res["sim_s"], "wall_s": res["wall_s"],
+           "rtf": res["sim_s"] / res["wall_s"], "steps": res["steps"],
+           "sitl_rtf": summ["rtf"], "sitl_steps": summ["steps"]}
+    if summ.get("truth_log"):
+        from sitl.truthlog import load_truth
+
+        _, rec = load_truth(summ["truth_log"])
+        out["airborne_fraction"] = float((rec["on_ground"] == 0.0).mean()) if len(rec) else 0.0
+        out["max_height_m"] = float(rec["z_d"][0] - rec["z_d"].min()) if len(rec) else 0.0
+    return out
+
+
+def pacing_run(n_instances: int, seconds: float, base: int, log_dir: str) -> dict:
+    """n instances at --speedup 1 together, each with an echo client process (parked: the
+    lateness is the SITL's own, the client's work is minimal)."""
+    n = round(seconds * 1e6 / STEP_US)
+    insts = free_instances(n_instances, base)
+    ctx = multiprocessing.get_context("spawn")
+    queue, ready, go = ctx.Queue(), ctx.Queue(), ctx.Event()
+    sitls: list[Sitl] = []
+    clients = []
+    try:
+        # every process is started and has finished importing before any client says hello;
+        # the SITLs then wait > 0.25 s at step 0, which they count as a stall (one re-anchor
+        # each), so start-up is not measured as lateness of the first steps
+        for i in insts:
+            c = ctx.Process(target=echo_client, args=(i, n, "parked", queue, ready, go), daemon=True)
+            c.start()
+            clients.append(c)
+        for _ in insts:
+            ready.get(timeout=60.0)
+        for i in insts:
+            sitls.append(Sitl(i, 1.0, n * STEP_US * 1e-6, os.path.join(log_dir, f"pacing-{n_instances}")))
+        for s in sitls:
+            s.wait_ready()
+        time.sleep(0.5)
+        go.set()
+        summaries = [s.summary(timeout_s=seconds * 4 + 60) for s in sitls]
+        for c in clients:
+            c.join(30.0)
+        rtfs = []
+        while not queue.empty():
+            r = queue.get_nowait()
+            rtfs.append(r["sim_s"] / r["wall_s"])
+    finally:
+        for c in clients:
+            if c.is_alive():
+                c.terminate()
+                c.join(5.0)
+                if c.is_alive():
+                    c.kill()
+                    c.join(5.0)
+        for s in sitls:
+            s.kill()
+    per = [{"instance": i, **s["pacing"], "steps": s["steps"]} for i, s in zip(insts, summaries)]
+    return {"instances": n_instances, "sim_s": n * STEP_US * 1e-6, "per_instance": per,
+            "worst_p99_ms": max(p["p99_ms"] for p in per), "worst_max_ms": max(p["max_ms"] for p in per),
+            "median_p50_ms": sorted(p["p50_ms"] for p in per)[len(per) // 2],
+            "reanchors": sum(p["reanchors"] for p in per),
+            "client_rtf_min": min(rtfs) if rtfs else math.nan}
+
+
+# ----------------------------------------------------------------------------- report
+
+def print_text(rep: dict) -> None:
+    m = rep["machine"]
+    s = rep["settings"]
+    print("xcell-sitl process benchmark")
+    print(f"machine   {m['cpu_model']}; {m['cores_logical']} logical cores ({m['cores_usable']} usable); "
+          f"{m['python']}; {m['platform']}")
+    print(f"date      {m['date_utc']}; load average start {m['loadavg_start']} end {m['loadavg_end']}")
+    print(f"settings  lockstep {s['lockstep_seconds']:g} s sim at --speedup 0; pacing {s['pacing_seconds']:g} s "
+          f"sim at --speedup 1 with {s['instances']} instances; base instance {s['base_instance']}"
+          + ("; QUICK" if s["quick"] else ""))
+    print()
+    print("lockstep, one instance, actuator-echo client (pre-encoded controls)")
+    for r in rep["lockstep"].values():
+        extra = ""
+        if "airborne_fraction" in r:
+            extra = f"  airborne {100 * r['airborne_fraction']:.0f} %, max height {r['max_height_m']:.1f} m"
+        print(f"  {r['profile']:<7} {r['sim_s']:7.2f} s sim in {r['wall_s']:6.2f} s wall: "
+              f"{r['rtf']:6.2f}x real time (SITL's own figure {r['sitl_rtf']:.2f}x){extra}")
+    print()
+    print("pacing at --speedup 1 (lateness of each step's frames against the real-time schedule)")
+    print("  inst  worst p99 ms  worst max ms  median p50 ms  reanchors  per instance p50/p99/max ms")
+    for r in rep["pacing"]:
+        per = "  ".join(f"{p['p50_ms']:.3f}/{p['p99_ms']:.3f}/{p['max_ms']:.2f}" for p in r["per_instance"])
+        print(f"  {r['instances']:>4}  {r['worst_p99_ms']:12.3f}  {r['worst_max_ms']:12.2f}  "
+              f"{r['median_p50_ms']:13.3f}  {r['reanchors']:9d}  {per}")
+    print()
+    for req in rep["requirements"]:
+        print(f"REQUIREMENT {req['text']}: {'PASS' if req['pass'] else 'FAIL'} ({req['measured']})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--lockstep-seconds", type=float, default=20.0)
+    ap.add_argument("--pacing-seconds", type=float, default=15.0)
+    ap.add_argument("--instances", default="1,4,8", help="comma-separated instance counts for pacing")
+    ap.add_argument("--base-instance", type=int, default=70)
+    ap.add_argument("--quick", action="store_true", help="tiny settings (smoke test)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    ap.add_argument("--strict", action="store_true", help="exit 1 if a requirement fails")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.lockstep_seconds, args.pacing_seconds, args.instances = 1.0, 1.0, "1,2"
+    counts = [int(v) for v in args.instances.split(",") if v.strip()]
+    if not counts or min(counts) < 1 or args.lockstep_seconds <= 0 or args.pacing_seconds <= 0:
+        ap.error("--instances needs positive counts and the durations must be > 0")
+    # the flight profile needs the spool-up and the climb to be in flight at all
+    flight_s = max(args.lockstep_seconds, SPOOL_S + CLIMB_S + 1.0)
+    rep = {"machine": machine_info(),
+           "settings": {"lockstep_seconds": args.lockstep_seconds, "flight_seconds": flight_s,
+                        "pacing_seconds": args.pacing_seconds, "instances": counts,
+                        "base_instance": args.base_instance, "quick": args.quick}}
+    with tempfile.TemporaryDirectory(prefix="bench_sitl-") as logs:
+        rep["lockstep"] = {
+            "parked": lockstep_run("parked", args.lockstep_seconds, args.base_instance, logs),
+            "flight": lockstep_run("flight", flight_s, args.base_instance, logs),
+        }
+        rep["pacing"] = [pacing_run(n, args.pacing_seconds, args.base_instance, logs) for n in counts]
+    rep["machine"]["loadavg_end"] = _loadavg()
+    rtf = rep["lockstep"]["parked"]["rtf"]
+    reqs = [{"text": f"one lockstep instance >= {REQ_LOCKSTEP_RTF:g}x real time (parked)",
+             "pass": rtf >= REQ_LOCKSTEP_RTF, "measured": f"{rtf:.2f}x"}]
+    four = [r for r in rep["pacing"] if r["instances"] == REQ_PACING_INSTANCES]
+    if four:
+        p99 = four[0]["worst_p99_ms"]
+        reqs.append({"text": f"pacing lateness p99 < {REQ_PACING_P99_MS:g} ms with {REQ_PACING_INSTANCES} instances",
+                     "pass": p99 < REQ_PACING_P99_MS, "measured": f"worst p99 {p99:.3f} ms"})
+    rep["requirements"] = reqs
+    if args.json:
+        print(json.dumps(rep))
+    else:
+        print_text(rep)
+    return 1 if args.strict and not all(r["pass"] for r in reqs) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
