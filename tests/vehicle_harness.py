@@ -32,7 +32,7 @@ class Vehicle:
         self.dir = str(tmp_path)
         self.log_dir = os.path.join(self.dir, "logs")
         self.state_dir = os.path.join(self.dir, "state")
-        self.stderr = open(os.path.join(self.dir, f"vehicle-{instance}.err"), "w")
+        self.stderr = open(os.path.join(self.dir, f"vehicle-{instance}.err"), "w")  # noqa: SIM115 (closed in __exit__)
         cmd = [sys.executable, "-m", "autopilot.cli.vehicle", "--instance", str(instance),
                "--speedup", str(speedup), "--seed", str(seed), "--log-dir", self.log_dir,
                "--state-dir", self.state_dir]
