@@ -58,6 +58,8 @@ class FlightParams:
     max_speed: float = 20.0
     velocity_timeout_s: float = 3.0  # GUIDED velocity targets expire like ArduPilot's
     max_tilt_rad: float = math.radians(30.0)  # ANGLE_MAX: bound on the attitude feed-forward
+    track_align_rad: float = math.radians(20.0)  # nose this far off a long leg: slow down
+    turn_speed: float = 2.0  # m/s while turning onto the leg
 
 
 class FlightCore:
@@ -99,6 +101,7 @@ class FlightCore:
         self.mission_runner = None  # AUTO executes this (set by the process; see auto.py)
         self._prev_vel_ref = None
         self._acc_ff = [0.0, 0.0, 0.0]
+        self._turning_to_track = False
 
     # ------------------------------------------------------------------ helpers
     def _text(self, sev: int, text: str) -> None:
@@ -331,6 +334,8 @@ class FlightCore:
         self.t = t
         self.nav = nav
         self.nav_ok = nav_ok
+        g, p = self.guide.limits, self.p  # parameters may change in flight
+        g.speed, g.speed_up, g.speed_down, g.accel = p.wp_speed, p.speed_up, p.speed_down, p.accel
         self.fix_type = fix_type
         if not self.armed:
             self.controls = [0.0, 0.0, -1.0, 0.0, 0.0]
@@ -367,7 +372,10 @@ class FlightCore:
             dn, de = self.target_ned[0] - pos[0], self.target_ned[1] - pos[1]
             if math.hypot(dn, de) > self.p.face_travel_m:
                 desired = math.atan2(de, dn)
+        self._turning_to_track = False
         if desired is not None:
+            if self.target_yaw is None and abs(wrap_pi(desired - euler[2])) > self.p.track_align_rad:
+                self._turning_to_track = True
             self.psi_ref = yaw_toward(self.psi_ref, desired, self.p.yaw_rate_max, dt)
         # body-axis velocity reference and schedule speed
         sf, cf = math.sin(euler[0]), math.cos(euler[0])
@@ -427,6 +435,9 @@ class FlightCore:
         speed = self.speed_override or self.p.wp_speed
         if self.mode == "RTL" and self.p.rtl_speed > 0:
             speed = self.p.rtl_speed
+        if self._turning_to_track:
+            # a helicopter turns its nose onto a long leg before it speeds up along it
+            speed = min(speed, self.p.turn_speed)
         v = self.guide.update(pos, dt, speed)
         if self.phase == "takeoff" and self.guide.distance_m < 0.5:
             self.phase = "fly"

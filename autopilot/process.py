@@ -90,7 +90,7 @@ class AutopilotProcess:
         sysid, compid = sitl_identity(instance)
         self.rx = SensorReceiver(sysid, compid)
         self.flight_params = flight_params or FlightParams()
-        self.nav_config = nav_config or NavConfig()
+        self.nav_config = nav_config or NavConfig(height_source="baro", gps_pos_v_std_m=3.0)
         self.limits = ControlLimits.from_actuators(PHYSICAL.limits)
         self.schedule = design(NominalDesignModel(), weights=DEFAULT_WEIGHTS)
         self.gcs_period_s = gcs_period_s
@@ -149,7 +149,11 @@ class AutopilotProcess:
         if fix.fix_type < 3:
             return
         if self.origin is None:
-            self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
+            # horizontal origin from the first fix, height datum from the barometer (the
+            # vertical reference, NavConfig.height_source): GPS altitude errors (~1 m) do
+            # not enter the height
+            alt0 = self.last_sensor.pressure_alt_m if self.last_sensor is not None else fix.alt_msl_m
+            self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, alt0)
             self.log(f"navigation origin {fix.lat_deg:.7f}, {fix.lon_deg:.7f}, {fix.alt_msl_m:.1f} m")
         n, e, d = self.origin.lla_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
         self.nav.update_gps(fix.time_usec * 1e-6, (n, e, d), (fix.vn_m_s, fix.ve_m_s, fix.vd_m_s))

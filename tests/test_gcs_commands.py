@@ -118,12 +118,13 @@ def test_commands_for_another_system_are_ignored(h, c):
 
 
 def test_position_target_local_ned_position_mask_goes_to_goto_ned(h, c):
-    # LOCAL_NED: x/y from the EKF origin, z relative to home (home is 2 m above the origin)
+    # LOCAL_NED: from the EKF origin, the frame LOCAL_POSITION_NED reports (home, 2 m above
+    # the origin, plays no part)
     c.mav.set_position_target_local_ned_send(0, h.sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_ONLY,
                                              10.0, -5.0, -20.0, 9, 9, 9, 9, 9, 9, 1.0, 1.0)
     assert wait_until(lambda: h.vehicle.named("goto_ned"))
     n, e, d, yaw = h.vehicle.named("goto_ned")[0]
-    assert (n, e) == (10.0, -5.0) and d == pytest.approx(-22.0) and yaw is None
+    assert (n, e, d) == (10.0, -5.0, -20.0) and yaw is None
     # LOCAL_OFFSET_NED: offset from the current position (1, 2, -0.5), yaw used
     c.mav.set_position_target_local_ned_send(0, h.sysid, 1, M.MAV_FRAME_LOCAL_OFFSET_NED,
                                              POS_YAW, 3.0, 0.0, -1.0, 0, 0, 0, 0, 0, 0, 0.25, 0)

@@ -9,6 +9,7 @@ Instance numbers 30+ keep the ports (TCP 5760+10N, UDP 14540+N) away from real v
 from __future__ import annotations
 
 import itertools
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -32,9 +33,29 @@ M = mavutil.mavlink
 _instances = itertools.count(30)
 
 
+def _ports_free(instance: int) -> bool:
+    """TCP 5760+10N and UDP 14540+N (and the test's udpin port 14700+N) can be bound now."""
+    for kind, port in ((socket.SOCK_STREAM, 5760 + 10 * instance),
+                       (socket.SOCK_DGRAM, 14540 + instance), (socket.SOCK_DGRAM, 14700 + instance)):
+        s = socket.socket(socket.AF_INET, kind)
+        try:
+            if kind == socket.SOCK_STREAM:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        finally:
+            s.close()
+    return True
+
+
 def next_instance() -> int:
-    """A fresh instance number per server (ports never reused within a run)."""
-    return next(_instances)
+    """A fresh instance number (30+) per server whose ports are free: never reused within a
+    run, and skipping instances other tests or vehicles on this machine are using."""
+    while True:
+        n = next(_instances)
+        if _ports_free(n):
+            return n
 
 
 class RecordingVehicle:
@@ -309,3 +330,33 @@ def test_qgc_style_connect_sequence_completes(harness):
     c.mav.request_data_stream_send(harness.sysid, 1, M.MAV_DATA_STREAM_ALL, 4, 1)
     assert wait_msg(c, "SYS_STATUS") is not None
     assert harness.server.last_gcs_heartbeat_s is not None
+
+
+class _Runner:
+    def __init__(self) -> None:
+        self.reached: list[int] = []
+
+
+def test_vehicle_events_reach_every_link(harness):
+    """Home change, mode change, items reached and status texts are pushed, not polled."""
+    harness.vehicle.mission_runner = _Runner()
+    c = harness.tcp_client()
+    c.wait_heartbeat(timeout=5)
+    lat0, lon0, alt0 = ORIGIN
+    harness.update(home_lat_deg=lat0 + 0.001, home_alt_m=alt0 + 5.0)
+    home = wait_msg(c, "HOME_POSITION")
+    assert home is not None and home.latitude == round((lat0 + 0.001) * 1e7)
+    assert harness.store.home.lat_deg == pytest.approx(lat0 + 0.001)  # mission seq 0 synced
+    harness.update(mode="RTL")
+    # CURRENT_MODE (436): decoded by dialects that have it, UNKNOWN_436 by the others
+    cur = wait_msg(c, ["CURRENT_MODE", "UNKNOWN_436"],
+                   lambda m: getattr(m, "custom_mode", MODES["RTL"]) == MODES["RTL"])
+    assert cur is not None
+    with harness.lock:
+        harness.vehicle.mission_runner.reached.append(2)
+        harness.status.statustexts.append((4, "Fuel low: " + "x" * 70))  # over 50 chars
+    reached = wait_msg(c, "MISSION_ITEM_REACHED")
+    assert reached is not None and reached.seq == 2
+    texts = [wait_msg(c, "STATUSTEXT", lambda m: m.severity == 4) for _ in range(2)]
+    assert all(texts) and texts[0].text.startswith("Fuel low") and texts[1].chunk_seq == 1
+    assert harness.vehicle.mission_runner.reached == [] and harness.status.statustexts == []

@@ -7,6 +7,7 @@ so the tests see what a client sees.
 from __future__ import annotations
 
 import math
+import socket
 
 import pytest
 from pymavlink import mavutil
@@ -14,8 +15,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.dialects.v20 import development as mavdev
 
 from autopilot.mavlink import telemetry as tm
+from autopilot.mavlink.gcs import GcsServer
+from autopilot.mavlink.mission import MissionStore
+from autopilot.mavlink.params import standard_registry
 from autopilot.vehicle_api import MODES
-from tests.test_gcs_harness import ORIGIN, healthy_status
+from tests.test_gcs_harness import ORIGIN, RecordingVehicle, healthy_status, next_instance
 
 M = mavlink2
 SYSID = 7
@@ -91,6 +95,18 @@ def test_sys_status_reports_what_is_missing(telem):
                                                        gps_fix_type=3)))
     assert mavsdk_health(flying)["armable"]  # last pre-arm result kept while armed
     assert flying.onboard_control_sensors_enabled & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+
+
+def test_geofence_bits_follow_ardupilot(telem):
+    fence = M.MAV_SYS_STATUS_GEOFENCE
+    off = roundtrip(telem.sys_status(healthy_status()))
+    assert not off.onboard_control_sensors_present & fence
+    assert off.onboard_control_sensors_health & fence  # healthy unless breached (MAVProxy)
+    on = roundtrip(tm.Telemetry(SYSID, fence_enabled=lambda: True).sys_status(
+        healthy_status(fence_breached=True)))
+    assert on.onboard_control_sensors_present & fence
+    assert on.onboard_control_sensors_enabled & fence
+    assert not on.onboard_control_sensors_health & fence
 
 
 def test_ekf_status_flags(telem):
@@ -228,3 +244,39 @@ def test_a_pause_does_not_cause_a_burst_and_time_reset_restarts():
     assert tm.ATTITUDE not in s.due(100.01)  # ... not again straight away
     s.reset_phase()
     assert tm.HEARTBEAT in s.due(0.0)
+
+
+
+def test_sim_time_going_back_restarts_streams_and_forgets_gcs_heartbeats():
+    n = next_instance()
+    port = 14700 + n
+    srv = GcsServer(n, RecordingVehicle(), standard_registry(n + 1), MissionStore(), None,
+                    extra_urls=[f"udpin:127.0.0.1:{port}"], default_links=False)
+    gcs = mavlink2.MAVLink(None, 255, 190)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    parser = mavlink2.MAVLink(None)
+
+    def attitude_stamps() -> set[int]:
+        out = set()
+        sock.settimeout(0.3)
+        try:
+            while True:
+                out |= {m.time_boot_ms for m in parser.parse_buffer(sock.recv(65536)) or []
+                        if m.get_type() == "ATTITUDE"}
+        except OSError:
+            return out
+
+    try:
+        st = healthy_status()
+        sock.sendto(bytes(gcs.heartbeat_encode(M.MAV_TYPE_GCS, 8, 0, 0, 0).pack(gcs)),
+                    ("127.0.0.1", port))
+        srv.poll(50.0, st, 0.5)
+        assert srv.last_gcs_heartbeat_s == 50.0
+        assert attitude_stamps() == {50000}
+        srv.poll(0.5, st)  # the SITL restarted: sim time starts again
+        srv.poll(1.6, st)
+        assert srv.last_gcs_heartbeat_s is None
+        assert attitude_stamps() == {500, 1600}  # schedules restarted on the new timeline
+    finally:
+        sock.close()
+        srv.close()

@@ -20,7 +20,7 @@ import pytest
 
 from tests.vehicle_harness import MAV, Vehicle, home_frame, wrap
 
-INSTANCE = 41
+INSTANCE = 45
 
 
 def _nav_series(v: Vehicle, t0: float, t1: float):
@@ -101,7 +101,9 @@ def test_hover_30_s_calm_air_control_error(flight):
     horiz = math.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))
     vert = math.sqrt(np.mean(err[:, 2] ** 2))
     print(f"hover control error RMS: horizontal {horiz:.3f} m, height {vert:.3f} m; "
-          f"nav offset {offset.round(3)}")
+          f"nav offset {offset.round(3)}; mean error {err.mean(axis=0).round(3)}; "
+          f"truth std {tr.std(axis=0).round(3)} nav std {nav.std(axis=0).round(3)} "
+          f"nav-truth std {(nav - tr).std(axis=0).round(3)} n={len(t)}")
     assert horiz <= 0.5
     assert vert <= 0.3
 
@@ -187,3 +189,21 @@ def test_arming_is_refused_without_gps_fix(tmp_path):
         texts = [m.text for m in v.msgs.get("STATUSTEXT", [])]
         assert any("PreArm" in t and "GPS" in t for t in texts), texts
         assert not v.armed()
+
+
+def test_hover_in_light_turbulence(tmp_path):
+    scenario = '[turbulence]\nlevel = "light"\n'
+    with Vehicle(INSTANCE + 2, tmp_path, scenario=scenario, seed=3) as v:
+        v.take_off(10.0)
+        v.wait_sim(v.sim_s + 8.0)
+        hold = v.local_position()
+        v.goto_local(*hold)
+        t0 = v.sim_s + 2.0
+        v.wait_sim(t0 + 30.0)
+        _, truth = v.stop()
+        t, nav = _nav_series(v, t0, t0 + 30.0)
+    tr = _truth_interp(truth, t)
+    err = tr + np.mean(nav - tr, axis=0) - np.array(hold)
+    horiz = math.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))
+    print(f"hover in light turbulence: horizontal control error RMS {horiz:.3f} m")
+    assert horiz <= 1.5

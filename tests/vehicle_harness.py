@@ -65,6 +65,11 @@ class Vehicle:
             raise RuntimeError("no HEARTBEAT")
         # the GCS heartbeat the vehicle expects from a ground station
         self._gcs_hb_t = 0.0
+        # ask for what the tests read, at modest rates (as a ground station does)
+        for msg_id, hz in ((MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20), (MAV.MAVLINK_MSG_ID_ATTITUDE, 20),
+                           (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20)):
+            self.m.mav.command_long_send(self.m.target_system, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                         0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
     def errors(self) -> str:
         self.stderr.flush()
@@ -105,12 +110,20 @@ class Vehicle:
                 return m
         raise TimeoutError(f"{what} not within {sim_timeout_s} s of sim time\n" + self.errors())
 
-    def command(self, cmd: int, *params: float) -> int:
+    def command(self, cmd: int, *params: float, tries: int = 3) -> int:
+        """COMMAND_LONG with retries (confirmation field counting up), as ground stations do:
+        at --speedup 0 a busy link may drop a frame."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.m.mav.command_long_send(self.m.target_system, self.m.target_component, cmd, 0, *p)
-        ack = self.wait_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 5.0,
-                              f"COMMAND_ACK {cmd}")
-        return ack.result
+        for confirmation in range(tries):
+            self.m.mav.command_long_send(self.m.target_system, 1, cmd, confirmation, *p)
+            try:
+                ack = self.wait_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
+                                      3.0, f"COMMAND_ACK {cmd}")
+                return ack.result
+            except TimeoutError:
+                if confirmation == tries - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     def set_mode(self, name: str) -> int:
         mode = self.m.mode_mapping()[name]

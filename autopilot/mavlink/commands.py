@@ -18,7 +18,8 @@ Messages (ArduPilot Copter behaviour unless said otherwise)
   set -> position ignored, likewise velocity, acceleration; position (with or without
   velocity, acceleration ignored) -> go to the position (velocity feed-forward is not part
   of the seam and is dropped); velocity only -> velocity; yaw and yaw rate unless their bits
-  are set.  Frames: LOCAL_NED (x/y from the EKF origin, z relative to home, as ArduPilot),
+  are set.  Frames: LOCAL_NED (x/y/z from the EKF origin, as ArduPilot since 4.1 and as
+  LOCAL_POSITION_NED reports them),
   LOCAL_OFFSET_NED (offset from the current position), BODY_NED (body-yaw-rotated x/y, z
   offset, relative yaw), BODY_OFFSET_NED (same); GLOBAL/GLOBAL_INT (altitude AMSL),
   GLOBAL_RELATIVE_ALT(_INT) (altitude above home); other frames are ignored.  Extension:
@@ -515,9 +516,10 @@ class CommandHandler:
             if body:
                 x, y = _rotate_body_to_ne(x, y, psi)
             if frame == FRAME_LOCAL_NED:
+                # positions relative to the EKF origin, as ArduPilot's GUIDED takes them and
+                # as LOCAL_POSITION_NED reports them (so a reported point can be sent back)
                 if not st.home_set:
                     return
-                z -= st.home_alt_m - st.origin_alt_m  # z is relative to home (ArduPilot)
             else:
                 n0, e0, d0 = st.position_ned_m
                 x, y, z = x + n0, y + e0, z + d0

@@ -14,7 +14,9 @@ loop wait for input), dispatches each message (HEARTBEAT bookkeeping, PARAM_* to
 :class:`ParamService`, MISSION_* to the one :class:`MissionService`, commands and targets to
 the vehicle), runs both services' ``tick``, reports vehicle events (home changed ->
 HOME_POSITION to all links and ``MissionStore.set_home``; mode changed -> CURRENT_MODE;
-current mission item changed -> MISSION_CURRENT), drains ``status.statustexts`` into
+current mission item changed -> MISSION_CURRENT; items reached -> MISSION_ITEM_REACHED, from
+``status.mission_items_reached`` or ``vehicle.mission_runner.reached``, lists this server
+drains), drains ``status.statustexts`` into
 STATUSTEXT on every link, sends the telemetry due on each link and flushes.  Everything is
 scheduled on the sim time passed in; nothing reads a clock.
 
@@ -78,7 +80,8 @@ class GcsServer:
                                        component_id=self.component_id)
         self.telemetry = tm.Telemetry(sysid, self.component_id,
                                       mission_current=self.missions.mission_current_message,
-                                      comm_errors=self._comm_errors)
+                                      comm_errors=self._comm_errors,
+                                      fence_enabled=self._fence_enabled)
         self.commands = CommandHandler(vehicle, self.telemetry, system_id=sysid,
                                        component_id=self.component_id,
                                        mission_service=self.missions, reboot_cb=reboot_cb)
@@ -108,7 +111,7 @@ class GcsServer:
     @property
     def last_gcs_heartbeat_s(self) -> float | None:
         """Sim time of the last HEARTBEAT from a MAV_TYPE_GCS sender on any link (None:
-        never), for the GCS-loss failsafe."""
+        none since start or since sim time last went backwards), for the GCS-loss failsafe."""
         return self._last_gcs_heartbeat_s
 
     @property
@@ -122,7 +125,11 @@ class GcsServer:
             return 0
         now = float(now_sim_s)
         if self._last_now is not None and now < self._last_now:
-            for lk in self.links.active:  # sim time restarted: restart every schedule
+            # sim time restarted (SITL restart, reboot): restart every schedule and forget
+            # heartbeat times of the old timeline
+            self._last_gcs_heartbeat_s = None
+            for lk in self.links.active:
+                lk.last_gcs_heartbeat_s = None
                 if lk.streams is not None:
                     lk.streams.reset_phase()
         self._last_now = now
@@ -179,6 +186,10 @@ class GcsServer:
         self._closed_rx_errors += link.rx_errors
         for key in [k for k, lk in self._peer_link.items() if lk is link]:
             del self._peer_link[key]
+
+    def _fence_enabled(self) -> bool:
+        reg = self.params.registry
+        return "FENCE_ENABLE" in reg and bool(reg.get("FENCE_ENABLE"))
 
     def _comm_errors(self) -> int:
         return self._closed_rx_errors + sum(lk.rx_errors for lk in self.links.active)
@@ -245,12 +256,13 @@ class GcsServer:
         if key != self._home_key:
             self._home_key = key
             if status.home_set:
+                if self.sync_home_to_mission:  # first: a GCS reacting to HOME_POSITION by
+                    # downloading the mission gets the new home at seq 0
+                    self.missions.store.set_home(status.home_lat_deg, status.home_lon_deg,
+                                                 status.home_alt_m)
                 home = self.telemetry.home_position(status, now)
                 if home is not None:
                     self.links.broadcast(home, now)
-                if self.sync_home_to_mission:
-                    self.missions.store.set_home(status.home_lat_deg, status.home_lon_deg,
-                                                 status.home_alt_m)
         mode = status.mode
         if mode != self._mode_seen:
             if self._mode_seen is not None:
@@ -261,6 +273,21 @@ class GcsServer:
             if self._mission_seq_seen is not None:
                 self.links.broadcast(self.missions.mission_current_message(), now)
             self._mission_seq_seen = seq
+        reached = self._reached_list(status)
+        if reached:
+            seqs = list(reached)
+            reached.clear()
+            for s in seqs:
+                self.links.broadcast(self.missions.item_reached_message(int(s)), now)
+
+    def _reached_list(self, status: VehicleStatus) -> list | None:
+        """Mission items reached since the last poll: ``status.mission_items_reached`` or the
+        vehicle's ``mission_runner.reached`` (a list this server drains)."""
+        reached = getattr(status, "mission_items_reached", None)
+        if reached is None:
+            runner = getattr(self.vehicle, "mission_runner", None)
+            reached = getattr(runner, "reached", None)
+        return reached if isinstance(reached, list) else None
 
     def _report_texts(self, status: VehicleStatus, texts: list[tuple[int, str]],
                       now: float) -> None:

@@ -23,12 +23,14 @@ z and xy controllers (enabled in the modes that use them), motor outputs (enable
 armed), battery (fuel, healthy while fuel remains) and PREARM_CHECK (healthy when the
 vehicle would arm: ``status.prearm_ok`` if the flight core provides it, else armed or
 (navigation healthy and aligned, 3-D fix, on the ground); ArduPilot keeps the last pre-arm
-result while armed).  MAVSDK: gyro/accel/mag "calibration ok" = present and healthy,
+result while armed) and geofence (present/enabled with FENCE_ENABLE, healthy unless
+``status.fence_breached``).  MAVSDK: gyro/accel/mag "calibration ok" = present and healthy,
 global/local position ok = GPS present and healthy, home ok = a HOME_POSITION was
 received (served on request, MAVSDK asks every 2 s), armable = PREARM_CHECK healthy.
 
 Optional status attributes (read with ``getattr`` so the flight core can add them later):
-``prearm_ok`` (bool), ``failsafe`` (bool), ``ekf_flags`` (int), ``nav_variances``
+``prearm_ok`` (bool), ``failsafe`` (bool), ``fence_breached`` (bool), ``ekf_flags`` (int),
+``nav_variances``
 ((velocity, pos_horiz, pos_vert, compass, terrain)), ``unix_time_us`` (int).
 
 Streams (per link, on sim time)
@@ -173,6 +175,7 @@ SENSOR_MOTORS = S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 SENSOR_AHRS = S.MAV_SYS_STATUS_AHRS
 SENSOR_BATTERY = S.MAV_SYS_STATUS_SENSOR_BATTERY
 SENSOR_PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
+SENSOR_FENCE = S.MAV_SYS_STATUS_GEOFENCE
 
 #: AUTOPILOT_VERSION capabilities (no FTP: FILE_TRANSFER_PROTOCOL is NAKed)
 CAPABILITIES = (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -266,7 +269,7 @@ def prearm_ok(status: VehicleStatus) -> bool:
                 and status.landed)
 
 
-def sensor_bits(status: VehicleStatus) -> tuple[int, int, int]:
+def sensor_bits(status: VehicleStatus, fence_enabled: bool = False) -> tuple[int, int, int]:
     """(present, enabled, healthy) MAV_SYS_STATUS_SENSOR bitmasks (module doc)."""
     present = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_GPS
                | SENSOR_RATE_CTL | SENSOR_ATT_CTL | SENSOR_YAW_CTL | SENSOR_Z_CTL
@@ -299,6 +302,13 @@ def sensor_bits(status: VehicleStatus) -> tuple[int, int, int]:
         healthy |= SENSOR_BATTERY
     if prearm_ok(status):
         healthy |= SENSOR_PREARM
+    # geofence as ArduPilot: present/enabled when FENCE_ENABLE is set, healthy unless
+    # breached (MAVProxy announces "fence breach" when the health bit drops)
+    if fence_enabled:
+        present |= SENSOR_FENCE
+        enabled |= SENSOR_FENCE
+    if not getattr(status, "fence_breached", False):
+        healthy |= SENSOR_FENCE
     return present, enabled, healthy
 
 
@@ -334,12 +344,14 @@ class Telemetry:
     """Builds telemetry messages from a status snapshot (see module doc).
 
     ``mission_current``: callable returning the MISSION_CURRENT message (the mission
-    service's); ``comm_errors``: callable returning the count of bad frames received.
+    service's); ``comm_errors``: callable returning the count of bad frames received;
+    ``fence_enabled``: callable, True when the geofence is enabled (FENCE_ENABLE).
     """
 
     def __init__(self, system_id: int, component_id: int = 1, *,
                  mission_current: Callable[[], Any] | None = None,
                  comm_errors: Callable[[], int] | None = None,
+                 fence_enabled: Callable[[], bool] | None = None,
                  capabilities: int = CAPABILITIES,
                  profile_version: tuple[int, int, int, int] = PROFILE_VERSION,
                  software_tag: bytes = SOFTWARE_TAG) -> None:
@@ -350,6 +362,7 @@ class Telemetry:
                                   srcComponent=self.component_id)
         self.mission_current = mission_current
         self.comm_errors = comm_errors
+        self.fence_enabled = fence_enabled
         self.capabilities = int(capabilities)
         major, minor, patch, vtype = profile_version
         self.flight_sw_version = (major << 24) | (minor << 16) | (patch << 8) | vtype
@@ -430,7 +443,8 @@ class Telemetry:
 
     # -- status ---------------------------------------------------------------------------
     def sys_status(self, status: VehicleStatus, now_s: float = 0.0) -> Any:
-        present, enabled, healthy = sensor_bits(status)
+        fence = bool(self.fence_enabled()) if self.fence_enabled is not None else False
+        present, enabled, healthy = sensor_bits(status, fence)
         errors = self.comm_errors() if self.comm_errors is not None else 0
         remaining = _int(status.fuel_fraction * 100.0, 0, 100, -1)
         return self.mav.sys_status_encode(present, enabled, healthy, 0, _U16_UNKNOWN, -1,

@@ -64,6 +64,10 @@ class NavConfig:
 
     # --- barometer (altitude, m, up; any constant datum) -------------------------------
     use_baro: bool = True
+    #: vertical reference at alignment: "baro" starts the height from the barometer (the
+    #: caller passes barometric altitude above the origin) with a zero datum, as ArduPilot's
+    #: default baro height source does; "gps" starts it from the mean GPS fix
+    height_source: str = "gps"
     baro_std_m: float = 0.3
     #: random walk of the baro datum (weather, temperature drift), m per sqrt(s)
     baro_datum_rw_m_sqrt_s: float = 0.01

@@ -864,7 +864,11 @@ class NavFilter:
         q = euler_to_quaternion(phi, theta, psi)
         ng = self._al_ngps
         p0 = [v / ng for v in self._al_gps]
-        if cfg.use_baro:
+        baro_height = cfg.use_baro and cfg.height_source == "baro" and self._al_nbaro > 0
+        if baro_height:
+            p0[2] = -self._al_baro / self._al_nbaro
+            self._baro_offset_m = 0.0
+        elif cfg.use_baro:
             self._baro_offset_m = self._al_baro / self._al_nbaro + p0[2]
         bg = [s[i] / nn for i in range(3)] if cfg.gyro_bias_from_rest else [0.0, 0.0, 0.0]
         # accelerometer bias along gravity from the specific-force magnitude
@@ -943,7 +947,13 @@ class NavFilter:
             P[VEL + i, VEL + i] = sv * sv
         for i, v in enumerate(self._gps_pos_r):
             P[POS + i, POS + i] = v / n_gps
-        if cfg.use_baro:
+        if cfg.use_baro and cfg.height_source == "baro" and n_baro > 0:
+            # height from the mean baro, datum zero: both as certain as the baro mean
+            var_pd = self._baro_var / n_baro
+            P[POS + 2, POS + 2] = var_pd
+            P[BARO, BARO] = var_pd
+            P[BARO, POS + 2] = P[POS + 2, BARO] = -var_pd
+        elif cfg.use_baro:
             # datum = mean baro + initial pd: its error is the pd error minus the baro mean noise
             var_pd = self._gps_pos_r[2] / n_gps
             P[BARO, BARO] = var_pd + self._baro_var / max(n_baro, 1)

@@ -177,10 +177,13 @@ class BaroConfig:
     rate_hz: float = 50.0
     #: white pressure noise, 1-sigma, Pa
     noise_std_pa: float = 3.0
-    #: slow drift: first-order Gauss-Markov, stationary 1-sigma, Pa (starts at 0 = just zeroed)
-    drift_std_pa: float = 10.0
+    #: slow drift: first-order Gauss-Markov, stationary 1-sigma, Pa (starts at 0 = just zeroed).
+    #: Weather-like: sigma 6 Pa with tau 1 h changes the reading by ~0.8 Pa (7 cm) in 30 s and
+    #: ~1 hPa over hours, the scale of real pressure-tendency and MEMS thermal drift at a
+    #: steady temperature (a 300 s time constant would move it 0.3 m in 30 s).
+    drift_std_pa: float = 6.0
     #: drift correlation time, s
-    drift_tau_s: float = 300.0
+    drift_tau_s: float = 3600.0
     #: offset of the air temperature from ISA at the true altitude, K (ISA day = 0)
     temperature_offset_K: float = 0.0
     #: white temperature noise, 1-sigma, K
