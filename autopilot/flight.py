@@ -137,7 +137,8 @@ class FlightCore:
                 reasons.append("not on the ground")
             if self.spool > 0.0:
                 reasons.append("rotor not stopped")
-            if self.mode not in ("STABILIZE", "GUIDED", "LOITER", "ALT_HOLD", "POSHOLD", "AUTO"):
+            if self.mode not in ("STABILIZE", "GUIDED", "LOITER", "ALT_HOLD", "POSHOLD", "AUTO",
+                                 "BRAKE"):  # BRAKE: MAVSDK's "Hold" on the ArduPilot profile
                 reasons.append(f"cannot arm in {self.mode}")
             if reasons:
                 text = "PreArm: " + "; ".join(reasons)

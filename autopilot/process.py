@@ -20,6 +20,7 @@ import time
 
 from autopilot.control.controller import ControlLimits
 from autopilot.control.design import LqrWeights, NominalDesignModel, design
+from autopilot.failsafe import Failsafes, distance_2d
 from autopilot.flight import FlightCore, FlightParams
 from autopilot.navigation.config import NavConfig
 from autopilot.navigation.ekf import NavFilter
@@ -95,6 +96,7 @@ class AutopilotProcess:
         self.schedule = design(NominalDesignModel(), weights=DEFAULT_WEIGHTS)
         self.gcs_period_s = gcs_period_s
         self.running = True
+        self.failsafes = Failsafes()
         self.mission_store = None
         self._reboot = False
         self.vehicle = _VehicleProxy(self)
@@ -225,11 +227,29 @@ class AutopilotProcess:
                             pass
                         self.steps += 1
                         t = m.time_usec * 1e-6
-                        if self.gcs is not None and t >= self.next_gcs_t:
+                        if t >= self.next_gcs_t:
                             self.next_gcs_t = t + self.gcs_period_s
-                            self.gcs.poll(t, self.status(), 0.0)
+                            self._check_failsafes(t)
+                            if self.gcs is not None:
+                                self.gcs.poll(t, self.status(), 0.0)
                         if until_s is not None and t >= until_s:
                             self.running = False
+
+    def _check_failsafes(self, t: float) -> None:
+        fc = self.flight
+        if fc.nav is None:
+            return
+        flying = fc.armed and not fc.landed
+        st = self.nav.status(t)
+        hb = self.gcs.last_gcs_heartbeat_s if self.gcs is not None else None
+        pos = fc.nav.pos_ned_m
+        for action, text in self.failsafes.evaluate(
+                t, flying, fc.mode, st.healthy, hb, fc.home_ned[2] - pos[2],
+                distance_2d(pos, fc.home_ned)):
+            fc._text(2, text)
+            self.log(text)
+            if action is not None and fc.mode != action:
+                fc.set_mode(action)
 
     def status(self):
         """The flight core's VehicleStatus, completed with navigation and sensor data."""

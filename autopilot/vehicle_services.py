@@ -32,6 +32,21 @@ FLIGHT_PARAM_MAP = {
 }
 
 
+FAILSAFE_PARAM_MAP = {
+    "FS_GCS_ENABLE": ("fs_gcs_enable", int), "FS_GCS_TIMEOUT": ("fs_gcs_timeout_s", float),
+    "FS_EKF_ACTION": ("fs_ekf_action", int), "FENCE_ENABLE": ("fence_enable", int),
+    "FENCE_TYPE": ("fence_type", int), "FENCE_ACTION": ("fence_action", int),
+    "FENCE_ALT_MAX": ("fence_alt_max_m", float), "FENCE_RADIUS": ("fence_radius_m", float),
+}
+
+
+def apply_failsafe_params(registry: ParamRegistry, fs) -> None:
+    """Copy the failsafe and fence parameters into ``fs`` (a FailsafeParams)."""
+    for name, (field, cast) in FAILSAFE_PARAM_MAP.items():
+        if name in registry:
+            setattr(fs, field, cast(registry.get(name)))
+
+
 def apply_flight_params(registry: ParamRegistry, fp: FlightParams) -> None:
     """Copy the mapped parameters into ``fp`` (SI units)."""
     for name, (field, scale) in FLIGHT_PARAM_MAP.items():
@@ -69,6 +84,9 @@ def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path |
         fp = proc.flight_params
         apply_flight_params(services.registry, fp)
         services.registry.add_listener(lambda change: apply_flight_params(services.registry, fp))
+        fs = proc.failsafes.p
+        apply_failsafe_params(services.registry, fs)
+        services.registry.add_listener(lambda change: apply_failsafe_params(services.registry, fs))
         proc.attach_missions(services.missions)
         return GcsServer(instance, proc.vehicle, services.registry, services.missions, log_dir,
                          extra_urls=urls, reboot_cb=proc.request_reboot)

@@ -20,7 +20,7 @@ import pytest
 
 from tests.vehicle_harness import MAV, Vehicle, home_frame, wrap
 
-INSTANCE = 45
+INSTANCE = 110
 
 
 def _nav_series(v: Vehicle, t0: float, t1: float):
