@@ -65,6 +65,12 @@ class MissionRunner:
         self._jumps = {}
         self._begin(fc, self.store.current_seq)
 
+    def on_ground(self, fc) -> None:
+        """Armed on the ground in AUTO: a NAV_TAKEOFF item lifts off once the rotor is up."""
+        it = self._item
+        if it is not None and not self.done and it.command == NAV_TAKEOFF and fc.rotor_spooled():
+            fc.takeoff(it.z if it.z > 0 else fc.p.takeoff_alt_m)
+
     def landed(self, fc) -> None:
         """Touchdown during a NAV_LAND item: the mission is complete."""
         self._complete(fc)
@@ -147,7 +153,8 @@ class MissionRunner:
             fc._hold_here()
         elif cmd == NAV_TAKEOFF:
             if fc.landed:
-                fc.takeoff(self._item.z if self._item.z > 0 else fc.p.takeoff_alt_m)
+                if fc.rotor_spooled():
+                    fc.takeoff(self._item.z if self._item.z > 0 else fc.p.takeoff_alt_m)
             else:
                 pos = fc._pos()
                 tgt = (pos[0], pos[1], fc.home_ned[2] - max(self._item.z, 1.0))

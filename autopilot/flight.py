@@ -349,6 +349,8 @@ class FlightCore:
         if self.landed and self.phase in ("spool", "idle", "landed_wait"):
             # on the ground: collective flat, cyclic neutral, pedal to hold the torque
             self.psi_ref = euler[2]
+            if self.mode == "AUTO" and self.mission_runner is not None and self.phase == "spool":
+                self.mission_runner.on_ground(self)
             if self.phase == "landed_wait" and self.touchdown_t is not None and \
                     t - self.touchdown_t >= self.p.disarm_delay_s:
                 self._do_disarm("Landed: disarming")
