@@ -491,6 +491,8 @@ class FlightCore:
         s.landed_state = 1 if self.landed else (4 if self.phase == "land" else
                                                 (3 if self.phase == "takeoff" else 2))
         s.actuators = tuple(self.controls)
+        s.prearm_ok = self.armed or (self.nav_ok and self.fix_type >= 3 and self.landed
+                                     and self.spool == 0.0)
         s.rotor_spooled = self.rotor_spooled()
         s.target_position_ned_m = self.target_ned
         s.target_yaw_rad = self.target_yaw

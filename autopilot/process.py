@@ -254,6 +254,7 @@ class AutopilotProcess:
     def status(self):
         """The flight core's VehicleStatus, completed with navigation and sensor data."""
         s = self.flight.status
+        s.failsafe = bool(self.failsafes.active)
         sol = self.nav.solution() if self.nav.initialised else None
         st = self.nav.status(self.last_t or 0.0)
         s.nav_healthy = st.healthy

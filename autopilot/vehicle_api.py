@@ -76,6 +76,9 @@ class VehicleStatus:
     xtrack_error_m: float = 0.0
     # fuel / battery-equivalent
     fuel_fraction: float = 1.0
+    # arming readiness and failsafe state (SYS_STATUS / HEARTBEAT system_status)
+    prearm_ok: bool | None = None  # None: not reported (the link layer derives it)
+    failsafe: bool = False
     # messages to report (STATUSTEXT): list of (severity, text); the link layer drains it
     statustexts: list[tuple[int, str]] = field(default_factory=list)
 
