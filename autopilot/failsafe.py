@@ -22,6 +22,7 @@ class FailsafeParams:
     fs_gcs_enable: int = 0
     fs_gcs_timeout_s: float = 5.0
     fs_ekf_action: int = 1
+    fs_ekf_thresh: float = 0.8  # 0 disables the filter failsafe
     ekf_grace_s: float = 1.0
     fence_enable: int = 0
     fence_type: int = 7
@@ -50,7 +51,7 @@ class Failsafes:
         out: list[tuple[str | None, str]] = []
         p = self.p
         # navigation filter
-        if flying and not nav_healthy:
+        if flying and not nav_healthy and p.fs_ekf_thresh > 0.0:
             if self._ekf_bad_since is None:
                 self._ekf_bad_since = t
             if t - self._ekf_bad_since >= p.ekf_grace_s:

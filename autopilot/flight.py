@@ -60,6 +60,8 @@ class FlightParams:
     max_tilt_rad: float = math.radians(30.0)  # ANGLE_MAX: bound on the attitude feed-forward
     track_align_rad: float = math.radians(20.0)  # nose this far off a long leg: slow down
     turn_speed: float = 2.0  # m/s while turning onto the leg
+    rotor_setpoint: float = 1.0  # governor setpoint, fraction of the nominal rotor speed
+    arming_check: float = 1.0  # 0: no pre-arm checks (ARMING_CHECK)
 
 
 class FlightCore:
@@ -114,7 +116,7 @@ class FlightCore:
         return self.home_ned[2] - self._pos()[2]
 
     def rotor_spooled(self) -> bool:
-        return (self.armed and self.spool >= 1.0 and self.spool_start_s is not None
+        return (self.armed and self.spool >= self.p.rotor_setpoint and self.spool_start_s is not None
                 and self.t - self.spool_start_s >= self.p.spool_time_s + self.p.spool_settle_s)
 
     def _hold_here(self) -> None:
@@ -127,7 +129,7 @@ class FlightCore:
     def arm(self, force: bool = False) -> CommandResult:
         if self.armed:
             return CommandResult(ACCEPTED, "already armed")
-        if not force:
+        if not force and self.p.arming_check:
             reasons = []
             if not self.nav_ok:
                 reasons.append("navigation filter not healthy")
@@ -343,8 +345,10 @@ class FlightCore:
             self._fill_status()
             return self.controls
         # rotor run-up through the governor setpoint
-        if self.spool < 1.0:
-            self.spool = min(1.0, (t - self.spool_start_s) / max(self.p.spool_time_s, 1e-3))
+        target = self.p.rotor_setpoint
+        if self.spool != target:
+            ramp = target * (t - self.spool_start_s) / max(self.p.spool_time_s, 1e-3)
+            self.spool = target if ramp >= target or self.spool > target else ramp
         euler = nav.euler_rad
         if self.landed and self.phase in ("spool", "idle", "landed_wait"):
             # on the ground: collective flat, cyclic neutral, pedal to hold the torque

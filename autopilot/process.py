@@ -18,6 +18,8 @@ import socket
 import sys
 import time
 
+import numpy as np
+
 from autopilot.control.controller import ControlLimits
 from autopilot.control.design import LqrWeights, NominalDesignModel, design
 from autopilot.failsafe import Failsafes, distance_2d
@@ -93,7 +95,9 @@ class AutopilotProcess:
         self.flight_params = flight_params or FlightParams()
         self.nav_config = nav_config or NavConfig(height_source="baro", gps_pos_v_std_m=3.0)
         self.limits = ControlLimits.from_actuators(PHYSICAL.limits)
-        self.schedule = design(NominalDesignModel(), weights=DEFAULT_WEIGHTS)
+        self.design_model = NominalDesignModel()
+        self.weights = DEFAULT_WEIGHTS
+        self.schedule = design(self.design_model, weights=self.weights)
         self.gcs_period_s = gcs_period_s
         self.running = True
         self.failsafes = Failsafes()
@@ -116,6 +120,30 @@ class AutopilotProcess:
         self.last_sensor: HilSensorSample | None = None
         self._next_status_t = 0.0
         self._nav_ok = False
+
+    def set_weights(self, weights: LqrWeights) -> None:
+        """Redesign the controller with new LQR weights (in flight: the integrators stay)."""
+        if weights == self.weights:
+            return
+        try:
+            schedule = design(self.design_model, weights=weights)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self.flight._text(3, f"LQR redesign rejected: {exc}")
+            return
+        self.weights, self.schedule = weights, schedule
+        self.flight.ctl.redesign(schedule)
+        self.flight._text(6, "Controller redesigned from new weights")
+
+    def set_velocity_error_max(self, v: float) -> None:
+        from dataclasses import replace
+
+        self.limits = replace(self.limits, vel_error_max=v)
+        self.flight.limits = self.limits
+        self.flight.ctl.limits = self.limits
+
+    def reset_vehicle(self) -> None:
+        """Rebuild the filter and flight core (start-up after the parameters are loaded)."""
+        self._reset_vehicle()
 
     def attach_missions(self, store) -> None:
         """AUTO flies the mission in ``store`` (a :class:`MissionStore`)."""

@@ -29,12 +29,59 @@ FLIGHT_PARAM_MAP = {
     "RTL_SPEED": ("rtl_speed", 0.01),
     "DISARM_DELAY": ("disarm_delay_s", 1.0),
     "XC_GOV_RAMP_S": ("spool_time_s", 1.0),
+    "XC_YAWRATE_MAX": ("yaw_rate_max", math.pi / 180.0),
+    "XC_GOV_RPM": ("rotor_setpoint", 2.0 * math.pi / 60.0 / 167.0),  # rpm -> fraction of 167 rad/s
+    "ARMING_CHECK": ("arming_check", 1.0),
 }
+
+#: parameter -> LqrWeights entry: (field, indices) in q_state / q_integral / r_input
+LQR_PARAM_MAP = {
+    "XC_LQR_Q_UV": ("q_state", (0, 1)), "XC_LQR_Q_W": ("q_state", (2,)),
+    "XC_LQR_Q_TILT": ("q_state", (3, 4)), "XC_LQR_Q_YAW": ("q_state", (5,)),
+    "XC_LQR_Q_PQ": ("q_state", (6, 7)), "XC_LQR_Q_R": ("q_state", (8,)),
+    "XC_LQR_Q_FLAP": ("q_state", (9, 10)), "XC_LQR_QI_UV": ("q_integral", (0, 1)),
+    "XC_LQR_QI_W": ("q_integral", (2,)), "XC_LQR_QI_YAW": ("q_integral", (3,)),
+    "XC_LQR_R_CYC": ("r_input", (0, 1)), "XC_LQR_R_COL": ("r_input", (2,)),
+    "XC_LQR_R_PED": ("r_input", (3,)),
+}
+
+#: parameter -> (NavConfig field, scale); applied when the filter is (re)built
+NAV_PARAM_MAP = {
+    "EK_GPS_P_NSE": ("gps_pos_h_std_m", 1.0), "EK_GPS_V_NSE": ("gps_vel_std_m_s", 1.0),
+    "EK_GPS_DELAY": ("gps_latency_s", 1e-3), "EK_BARO_NSE": ("baro_std_m", 1.0),
+    "EK_MAG_NSE": ("mag_std_gauss", 1.0), "EK_GYR_NSE": ("gyro_noise_rad_s", 1.0),
+    "EK_MAG_DEC": ("mag_declination_rad", math.pi / 180.0),
+}
+
+
+def lqr_weights(registry: ParamRegistry, base):
+    """``base`` (an LqrWeights) with the XC_LQR_* parameters applied."""
+    from dataclasses import replace
+
+    vals = {f: list(getattr(base, f)) for f in ("q_state", "q_integral", "r_input")}
+    for name, (field, idx) in LQR_PARAM_MAP.items():
+        if name in registry:
+            for i in idx:
+                vals[field][i] = float(registry.get(name))
+    return replace(base, **{k: tuple(v) for k, v in vals.items()})
+
+
+def nav_config(registry: ParamRegistry, base):
+    """``base`` (a NavConfig) with the EK_* parameters applied (fusion delay covers the
+    GPS delay)."""
+    from dataclasses import replace
+
+    kw = {field: float(registry.get(name)) * scale
+          for name, (field, scale) in NAV_PARAM_MAP.items() if name in registry}
+    if "gps_latency_s" in kw:
+        kw["fusion_delay_s"] = max(base.fusion_delay_s, kw["gps_latency_s"] + 0.01)
+    return replace(base, **kw)
 
 
 FAILSAFE_PARAM_MAP = {
     "FS_GCS_ENABLE": ("fs_gcs_enable", int), "FS_GCS_TIMEOUT": ("fs_gcs_timeout_s", float),
-    "FS_EKF_ACTION": ("fs_ekf_action", int), "FENCE_ENABLE": ("fence_enable", int),
+    "FS_EKF_ACTION": ("fs_ekf_action", int), "FS_EKF_THRESH": ("fs_ekf_thresh", float),
+    "FENCE_ENABLE": ("fence_enable", int),
     "FENCE_TYPE": ("fence_type", int), "FENCE_ACTION": ("fence_action", int),
     "FENCE_ALT_MAX": ("fence_alt_max_m", float), "FENCE_RADIUS": ("fence_radius_m", float),
 }
@@ -87,6 +134,18 @@ def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path |
         fs = proc.failsafes.p
         apply_failsafe_params(services.registry, fs)
         services.registry.add_listener(lambda change: apply_failsafe_params(services.registry, fs))
+        # navigation filter settings: at start (and every reboot, which rebuilds the filter)
+        proc.nav_config = nav_config(services.registry, proc.nav_config)
+        # controller weights: design now, redesign in flight when one changes
+        proc.set_weights(lqr_weights(services.registry, proc.weights))
+        services.registry.add_listener(
+            lambda change: proc.set_weights(lqr_weights(services.registry, proc.weights)),
+            prefix="XC_LQR_")
+        services.registry.add_listener(
+            lambda change: proc.set_velocity_error_max(float(services.registry.get("XC_VEL_ERR_MAX"))),
+            prefix="XC_VEL_ERR_MAX")
+        proc.set_velocity_error_max(float(services.registry.get("XC_VEL_ERR_MAX")))
+        proc.reset_vehicle()
         proc.attach_missions(services.missions)
         return GcsServer(instance, proc.vehicle, services.registry, services.missions, log_dir,
                          extra_urls=urls, reboot_cb=proc.request_reboot)

@@ -109,19 +109,18 @@ def param_read(service, wire, name="", index=-1, t=0.0):
 
 
 REQUIRED_ARDUPILOT_NAMES = (
-    "SYSID_THISMAV", "SYSID_MYGCS", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_ENABLE",
-    "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX", "FENCE_RADIUS", "FENCE_MARGIN", "RTL_ALT",
+    "SYSID_THISMAV", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_ENABLE",
+    "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX", "FENCE_RADIUS", "RTL_ALT",
     "RTL_SPEED", "WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "WPNAV_RADIUS",
     "WPNAV_ACCEL", "LAND_SPEED", "PILOT_TKOFF_ALT", "ANGLE_MAX", "FS_EKF_ACTION",
-    "FS_EKF_THRESH", "BATT_CAPACITY", "BATT_LOW_MAH", "FS_BATT_ENABLE", "ARMING_CHECK",
-    "DISARM_DELAY")
+    "FS_EKF_THRESH", "ARMING_CHECK", "DISARM_DELAY")
 
 
 def test_standard_table_has_the_ardupilot_names_and_our_groups(registry):
     for name in REQUIRED_ARDUPILOT_NAMES:
         assert name in registry, name
     names = registry.names()
-    for prefix in ("XC_GOV_", "XC_ID_", "EK_", "XC_LQR_"):
+    for prefix in ("XC_GOV_", "EK_", "XC_LQR_"):
         assert any(n.startswith(prefix) for n in names), prefix
     assert all(len(n) <= 16 for n in names)
     assert registry.get("SYSID_THISMAV") == VEHICLE_SYSID
@@ -293,7 +292,7 @@ def test_set_changes_value_echoes_it_and_tells_listeners(registry, service, wire
     assert reply[0].param_id == "XC_GOV_RPM" and reply[0].param_value == 1700.0
     assert reply[0].param_index == registry.index_of("XC_GOV_RPM")
     assert registry.get("XC_GOV_RPM") == 1700.0
-    assert [(c.name, c.old, c.new) for c in seen] == [("XC_GOV_RPM", 1600.0, 1700.0)]
+    assert [(c.name, c.old, c.new) for c in seen] == [("XC_GOV_RPM", 1595.0, 1700.0)]
     param_set(service, wire, "RTL_ALT", 2000.0, PARAM_TYPE_INT32)
     assert len(seen) == 1  # prefix filter
 
@@ -308,9 +307,9 @@ def test_integer_params_use_c_cast_encoding(registry, service, wire):
 
 
 def test_real32_value_is_stored_at_wire_precision(registry, service, wire):
-    reply = param_set(service, wire, "XC_GOV_P", 0.0031)
-    assert registry.get("XC_GOV_P") == float32(0.0031)
-    assert reply[0].param_value == registry.get("XC_GOV_P")
+    reply = param_set(service, wire, "EK_MAG_NSE", 0.0031)
+    assert registry.get("EK_MAG_NSE") == float32(0.0031)
+    assert reply[0].param_value == registry.get("EK_MAG_NSE")
 
 
 def test_value_equal_to_float32_of_max_is_accepted(registry, service, wire):
@@ -379,13 +378,13 @@ def test_set_addressed_to_another_system_is_ignored(registry, service, wire):
     msg = wire.gcs.param_set_encode(VEHICLE_SYSID + 1, 1, b"XC_GOV_RPM", 1700.0,
                                     PARAM_TYPE_REAL32)
     assert service.handle(wire.up(msg), 0.0) == []
-    assert registry.get("XC_GOV_RPM") == 1600.0
+    assert registry.get("XC_GOV_RPM") == 1595.0
 
 
 def test_change_by_another_source_is_broadcast_on_next_tick(registry, service, wire):
-    registry.set("XC_VEL_P", 2.0, source="controller")
+    registry.set("XC_LQR_Q_UV", 2.0, source="controller")
     out = of_type(wire.down(service.tick(0.1)), "PARAM_VALUE")
-    assert [(m.param_id, m.param_value) for m in out] == [("XC_VEL_P", 2.0)]
+    assert [(m.param_id, m.param_value) for m in out] == [("XC_LQR_Q_UV", 2.0)]
     assert wire.down(service.tick(0.2)) == []
 
 
@@ -478,8 +477,8 @@ def test_set_over_mavlink_is_persisted_via_attach(tmp_path):
     ParamFile(path).attach(reg)
     svc = ParamService(reg, system_id=VEHICLE_SYSID)
     w = Wire(svc.mav)
-    param_set(svc, w, "XC_ID_RLS_LAM", 0.99)
-    param_set(svc, w, "XC_ID_RLS_LAM", 5.0)  # rejected: not persisted
+    param_set(svc, w, "FS_EKF_THRESH", 0.5)
+    param_set(svc, w, "FS_EKF_THRESH", 5.0)  # rejected: not persisted
     again = standard_registry(VEHICLE_SYSID)
     ParamFile(path).load_into(again)
-    assert again.get("XC_ID_RLS_LAM") == float32(0.99)
+    assert again.get("FS_EKF_THRESH") == float32(0.5)

@@ -580,8 +580,6 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
     # --- identity / GCS failsafe -----------------------------------------------------------
     ("SYSID_THISMAV", I16, 1, 1, 255, "", "MAVLink system id of this vehicle",
      {"reboot_required": True}),
-    ("SYSID_MYGCS", I16, 255, 1, 255, "", "System id of the GCS whose heartbeats keep the "
-     "GCS failsafe from triggering"),
     ("FS_GCS_ENABLE", I8, 0, 0, 5, "", "GCS failsafe action",
      {"values": {0: "Disabled", 1: "RTL", 2: "RTL or continue mission in AUTO",
                  3: "SmartRTL or RTL (RTL here)", 4: "SmartRTL or Land (Land here)",
@@ -596,19 +594,11 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      {"values": {0: "Report only", 1: "RTL or Land", 2: "Always Land",
                  3: "SmartRTL or RTL or Land", 4: "Brake or Land", 5: "SmartRTL or Land"}}),
     ("FENCE_ALT_MAX", F, 100.0, 10.0, 1000.0, "m", "Maximum altitude above home"),
-    ("FENCE_ALT_MIN", F, -10.0, -100.0, 100.0, "m", "Minimum altitude above home "
-     "(FENCE_TYPE bit 8)"),
     ("FENCE_RADIUS", F, 300.0, 30.0, 10000.0, "m", "Circular fence radius around home"),
-    ("FENCE_MARGIN", F, 2.0, 1.0, 10.0, "m", "Distance inside the fence at which the "
-     "vehicle is stopped from going further"),
     # --- return to launch ------------------------------------------------------------------
     ("RTL_ALT", I32, 1500, 200, 300000, "cm", "RTL return altitude above home "
      "(0 = current altitude)"),
-    ("RTL_ALT_FINAL", I16, 0, 0, 1000, "cm", "Altitude to descend to at home after RTL "
-     "(0 = land)"),
     ("RTL_SPEED", I16, 0, 0, 2000, "cm/s", "RTL horizontal speed (0 = WPNAV_SPEED)"),
-    ("RTL_LOIT_TIME", I32, 5000, 0, 60000, "ms", "Hover time above home before the final "
-     "descent"),
     # --- waypoint navigation ---------------------------------------------------------------
     ("WPNAV_SPEED", F, 500.0, 20.0, 2000.0, "cm/s", "Horizontal speed between waypoints"),
     ("WPNAV_SPEED_UP", F, 250.0, 10.0, 1000.0, "cm/s", "Climb speed in AUTO/GUIDED/RTL"),
@@ -618,96 +608,56 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      "waypoint navigation"),
     # --- takeoff / landing / attitude ------------------------------------------------------
     ("LAND_SPEED", I16, 50, 30, 200, "cm/s", "Final descent speed when landing"),
-    ("LAND_SPEED_HIGH", I16, 0, 0, 500, "cm/s", "Descent speed before the final stage "
-     "(0 = WPNAV_SPEED_DN)"),
     ("PILOT_TKOFF_ALT", F, 0.0, 0.0, 1000.0, "cm", "Takeoff altitude for takeoff commands "
      "without altitude"),
     ("ANGLE_MAX", I16, 3000, 1000, 8000, "cdeg", "Maximum lean angle in all modes"),
-    ("ARMING_CHECK", I32, 1, 0, 1048575, "", "Pre-arm checks (bitmask, 1 = all, 0 = none)"),
+    ("ARMING_CHECK", I32, 1, 0, 1, "", "Pre-arm checks: 1 all (filter healthy, 3D fix, on the "
+     "ground, rotor stopped), 0 none"),
     ("DISARM_DELAY", I8, 10, 0, 127, "s", "Auto-disarm delay after landing (0 = off)"),
     # --- EKF failsafe ----------------------------------------------------------------------
     ("FS_EKF_ACTION", I8, 1, 1, 3, "", "Navigation filter failsafe action",
      {"values": {1: "Land", 2: "AltHold", 3: "Land even in STABILIZE"}}),
-    ("FS_EKF_THRESH", F, 0.8, 0.0, 1.0, "", "Filter variance above which the EKF failsafe "
-     "triggers (0 = off)"),
-    # --- avionics battery and fuel (glow engine) -------------------------------------------
-    ("BATT_CAPACITY", I32, 2000, 0, 100000, "mAh", "Avionics (receiver/servo) battery capacity"),
-    ("BATT_LOW_MAH", F, 0.0, 0.0, 50000.0, "mAh", "Remaining avionics capacity that "
-     "triggers the battery failsafe (0 = off)"),
-    ("BATT_LOW_VOLT", F, 0.0, 0.0, 30.0, "V", "Avionics voltage that triggers the battery "
-     "failsafe (0 = off)"),
-    ("FS_BATT_ENABLE", I8, 0, 0, 2, "", "Battery failsafe action",
-     {"values": {0: "Disabled", 1: "Land", 2: "RTL"}}),
-    ("XC_FUEL_CAP_ML", F, 450.0, 0.0, 2000.0, "ml", "Fuel tank capacity"),
-    ("XC_FUEL_LOW_ML", F, 80.0, 0.0, 2000.0, "ml", "Remaining fuel that triggers the fuel "
-     "failsafe (0 = off)"),
-    ("XC_FS_FUEL_ACT", I8, 2, 0, 2, "", "Fuel failsafe action",
-     {"values": {0: "Disabled", 1: "Land", 2: "RTL"}}),
-    # --- controller (reconfigurable LQR/SDRE on the identified model) ----------------------
-    ("XC_CTL_TYPE", I8, 0, 0, 2, "", "Inner-loop controller",
-     {"values": {0: "LQR on identified model", 1: "SDRE", 2: "Fixed nominal LQR"}}),
-    ("XC_LQR_Q_POS", F, 1.0, 0.0, 1000.0, "1/m^2", "LQR weight on position error"),
-    ("XC_LQR_Q_VEL", F, 2.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on velocity error"),
-    ("XC_LQR_Q_ATT", F, 20.0, 0.0, 10000.0, "1/rad^2", "LQR weight on attitude error"),
-    ("XC_LQR_Q_RATE", F, 2.0, 0.0, 10000.0, "s^2/rad^2", "LQR weight on body-rate error"),
-    ("XC_LQR_Q_FLAP", F, 0.1, 0.0, 1000.0, "1/rad^2", "LQR weight on rotor flapping states"),
-    ("XC_LQR_R_CYC", F, 10.0, 0.001, 10000.0, "", "LQR weight on cyclic inputs"),
-    ("XC_LQR_R_COL", F, 10.0, 0.001, 10000.0, "", "LQR weight on collective input"),
-    ("XC_LQR_R_PED", F, 10.0, 0.001, 10000.0, "", "LQR weight on pedal input"),
-    ("XC_RECONF_EN", I8, 1, 0, 1, "", "Redesign the controller from online estimates"),
-    ("XC_RECONF_HZ", F, 2.0, 0.1, 50.0, "Hz", "Controller redesign rate"),
-    ("XC_POS_P", F, 1.0, 0.0, 10.0, "1/s", "Horizontal position to velocity gain"),
-    ("XC_VEL_P", F, 1.5, 0.0, 20.0, "1/s", "Horizontal velocity to acceleration gain"),
-    ("XC_VEL_I", F, 0.3, 0.0, 10.0, "1/s^2", "Horizontal velocity integral gain"),
-    ("XC_ALT_P", F, 1.0, 0.0, 10.0, "1/s", "Altitude to climb-rate gain"),
-    ("XC_VZ_P", F, 3.0, 0.0, 20.0, "1/s", "Climb-rate gain"),
-    ("XC_VZ_I", F, 1.0, 0.0, 20.0, "1/s^2", "Climb-rate integral gain"),
-    ("XC_YAW_P", F, 3.0, 0.0, 20.0, "1/s", "Heading to yaw-rate gain"),
-    ("XC_YAWRATE_MAX", F, 90.0, 5.0, 360.0, "deg/s", "Maximum commanded yaw rate"),
-    ("XC_CYC_MAX_DEG", F, 8.0, 1.0, 15.0, "deg", "Cyclic pitch limit"),
-    ("XC_COL_MIN_DEG", F, -3.0, -10.0, 5.0, "deg", "Collective pitch lower limit"),
-    ("XC_COL_MAX_DEG", F, 10.0, 0.0, 15.0, "deg", "Collective pitch upper limit"),
-    ("XC_PED_MAX_DEG", F, 20.0, 1.0, 35.0, "deg", "Tail-rotor pitch limit"),
-    # --- engine governor -------------------------------------------------------------------
-    ("XC_GOV_ENABLE", I8, 1, 0, 1, "", "Rotor-speed governor enable"),
-    ("XC_GOV_RPM", F, 1600.0, 1000.0, 2000.0, "rpm", "Main-rotor speed setpoint"),
-    ("XC_GOV_P", F, 0.002, 0.0, 0.1, "1/rpm", "Governor proportional gain (throttle per rpm)"),
-    ("XC_GOV_I", F, 0.001, 0.0, 0.1, "1/(rpm s)", "Governor integral gain"),
-    ("XC_GOV_FF", F, 0.5, 0.0, 5.0, "1/rad", "Collective-to-throttle feed-forward"),
-    ("XC_GOV_RAMP_S", F, 10.0, 0.0, 60.0, "s", "Spool-up time from idle to the setpoint"),
-    ("XC_GOV_IDLE", F, 0.2, 0.0, 0.5, "", "Idle throttle (0..1)"),
-    ("XC_GOV_MIN_RPM", F, 1300.0, 500.0, 2000.0, "rpm", "Rotor speed below which takeoff is "
-     "refused and the low-rotor-speed warning is raised"),
-    # --- navigation filter and rotor-state observer ----------------------------------------
-    ("EK_GPS_P_NSE", F, 0.5, 0.05, 10.0, "m", "GPS horizontal position noise (1 sigma)"),
-    ("EK_GPS_V_NSE", F, 0.3, 0.05, 5.0, "m/s", "GPS velocity noise (1 sigma)"),
-    ("EK_GPS_DELAY", I16, 220, 0, 500, "ms", "GPS measurement delay"),
-    ("EK_BARO_NSE", F, 0.5, 0.1, 10.0, "m", "Barometric altitude noise (1 sigma)"),
-    ("EK_MAG_NSE", F, 0.05, 0.001, 0.5, "Gauss", "Magnetometer noise (1 sigma)"),
-    ("EK_GYR_NSE", F, 0.015, 0.0001, 0.5, "rad/s", "Gyro process noise"),
-    ("EK_ACC_NSE", F, 0.35, 0.01, 5.0, "m/s/s", "Accelerometer process noise"),
-    ("EK_GBIAS_NSE", F, 1e-4, 0.0, 0.01, "rad/s/s", "Gyro bias random walk"),
-    ("EK_ABIAS_NSE", F, 3e-3, 0.0, 0.1, "m/s/s/s", "Accelerometer bias random walk"),
-    ("EK_GATE_POS", F, 5.0, 1.0, 100.0, "sigma", "Position innovation gate"),
-    ("EK_GATE_VEL", F, 5.0, 1.0, 100.0, "sigma", "Velocity innovation gate"),
-    ("EK_GATE_HGT", F, 5.0, 1.0, 100.0, "sigma", "Height innovation gate"),
-    ("EK_RSO_ENABLE", I8, 1, 0, 1, "", "Rotor-state (flapping) observer enable"),
-    ("EK_RSO_FLAP_NSE", F, 0.01, 0.0001, 1.0, "rad", "Rotor-state observer process noise"),
-    # --- online identification -------------------------------------------------------------
-    ("XC_ID_ENABLE", I8, 1, 0, 1, "", "Online identification of stability and control "
-     "derivatives"),
-    ("XC_ID_RATE_HZ", F, 50.0, 1.0, 400.0, "Hz", "Identification sample rate"),
-    ("XC_ID_RLS_LAM", F, 0.995, 0.9, 1.0, "", "RLS forgetting factor"),
-    ("XC_ID_RLS_P0", F, 1000.0, 1.0, 1e6, "", "RLS initial covariance"),
-    ("XC_ID_RBF_N", I16, 25, 1, 400, "", "Number of RBF centres"),
-    ("XC_ID_RBF_WIDTH", F, 1.0, 0.01, 100.0, "", "RBF width (normalised state units)"),
-    ("XC_ID_DM_WIN", F, 2.0, 0.1, 30.0, "s", "Data window of the DM/MDM estimators"),
-    ("XC_ID_CONF_MIN", F, 0.7, 0.0, 1.0, "", "Estimate confidence below which the "
-     "controller keeps the previous design"),
-    ("XC_ID_EXCITE", I8, 0, 0, 1, "", "Add excitation (chirp) to the inputs in SYSTEMID mode"),
-    ("XC_ID_EXC_AMP", F, 1.0, 0.0, 5.0, "deg", "Excitation amplitude"),
-    ("XC_ID_EXC_F0", F, 0.2, 0.01, 20.0, "Hz", "Chirp start frequency"),
-    ("XC_ID_EXC_F1", F, 5.0, 0.01, 50.0, "Hz", "Chirp end frequency"),
+    ("FS_EKF_THRESH", F, 0.8, 0.0, 1.0, "", "0 disables the navigation-filter failsafe; above 0 "
+     "it acts when the filter reports unhealthy (innovation gates, timeouts)"),
+    # --- controller: LQR weights of the design (changing one redesigns the gains in flight) -
+    ("XC_LQR_Q_UV", F, 1.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on horizontal body-velocity error"),
+    ("XC_LQR_Q_W", F, 4.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on vertical body-velocity error"),
+    ("XC_LQR_Q_TILT", F, 8.0, 0.0, 10000.0, "1/rad^2", "LQR weight on roll and pitch error"),
+    ("XC_LQR_Q_YAW", F, 30.0, 0.0, 10000.0, "1/rad^2", "LQR weight on heading error"),
+    ("XC_LQR_Q_PQ", F, 0.5, 0.0, 10000.0, "s^2/rad^2", "LQR weight on roll and pitch rate"),
+    ("XC_LQR_Q_R", F, 5.0, 0.0, 10000.0, "s^2/rad^2", "LQR weight on yaw rate"),
+    ("XC_LQR_Q_FLAP", F, 0.1, 0.0, 1000.0, "1/rad^2", "LQR weight on rotor flapping a1, b1"),
+    ("XC_LQR_QI_UV", F, 0.3, 0.0, 1000.0, "1/m^2", "LQR weight on the horizontal velocity "
+     "integrators"),
+    ("XC_LQR_QI_W", F, 1.0, 0.0, 1000.0, "1/m^2", "LQR weight on the vertical velocity "
+     "integrator"),
+    ("XC_LQR_QI_YAW", F, 2.0, 0.0, 1000.0, "1/(rad^2 s^2)", "LQR weight on the heading "
+     "integrator"),
+    ("XC_LQR_R_CYC", F, 3000.0, 1.0, 1e6, "1/rad^2", "LQR weight on cyclic pitch"),
+    ("XC_LQR_R_COL", F, 300.0, 1.0, 1e6, "1/rad^2", "LQR weight on collective pitch"),
+    ("XC_LQR_R_PED", F, 50.0, 1.0, 1e6, "1/rad^2", "LQR weight on tail-rotor pitch"),
+    ("XC_VEL_ERR_MAX", F, 3.0, 0.5, 10.0, "m/s", "Velocity error the controller acts on "
+     "(bounds the attitude a velocity step asks for)"),
+    ("XC_YAWRATE_MAX", F, 45.0, 5.0, 180.0, "deg/s", "Maximum commanded yaw rate"),
+    # --- rotor speed (the airframe's governor holds it; the autopilot sets and ramps it) ----
+    ("XC_GOV_RPM", F, 1595.0, 1300.0, 1750.0, "rpm", "Main-rotor speed setpoint sent to the "
+     "governor (1595 rpm = 167 rad/s, nominal)"),
+    ("XC_GOV_RAMP_S", F, 8.0, 2.0, 60.0, "s", "Rotor run-up time from arming to the setpoint"),
+    # --- navigation filter (applied at start and after a reboot) ----------------------------
+    ("EK_GPS_P_NSE", F, 0.5, 0.05, 10.0, "m", "GPS horizontal position noise (1 sigma)",
+     {"reboot_required": True}),
+    ("EK_GPS_V_NSE", F, 0.1, 0.02, 5.0, "m/s", "GPS velocity noise (1 sigma)",
+     {"reboot_required": True}),
+    ("EK_GPS_DELAY", I16, 100, 0, 250, "ms", "GPS measurement delay",
+     {"reboot_required": True}),
+    ("EK_BARO_NSE", F, 0.3, 0.05, 10.0, "m", "Barometric altitude noise (1 sigma)",
+     {"reboot_required": True}),
+    ("EK_MAG_NSE", F, 0.005, 0.0005, 0.5, "Gauss", "Magnetometer noise (1 sigma)",
+     {"reboot_required": True}),
+    ("EK_GYR_NSE", F, 0.005, 0.0001, 0.5, "rad/s", "Gyro noise (1 sigma per sample)",
+     {"reboot_required": True}),
+    ("EK_MAG_DEC", F, 0.0, -180.0, 180.0, "deg", "Magnetic declination at home",
+     {"reboot_required": True}),
 )
 
 
