@@ -82,7 +82,7 @@ class AutopilotProcess:
 
     def __init__(self, instance: int = 0, sitl_host: str = "127.0.0.1", sitl_port: int | None = None,
                  flight_params: FlightParams | None = None, gcs_factory=None,
-                 gcs_period_s: float = 0.02, log=None, nav_config: NavConfig | None = None) -> None:
+                 gcs_period_s: float = 0.01, log=None, nav_config: NavConfig | None = None) -> None:
         self.instance = instance
         self.sitl_addr = (sitl_host, 4560 + instance if sitl_port is None else sitl_port)
         self.log = log or (lambda m: print(f"[autopilot {instance}] {m}", file=sys.stderr, flush=True))
@@ -100,15 +100,19 @@ class AutopilotProcess:
         self.schedule = design(self.design_model, weights=self.weights)
         self.gcs_period_s = gcs_period_s
         self.running = True
+        self.config_hook = None
         self.failsafes = Failsafes()
         self.mission_store = None
         self._reboot = False
         self.vehicle = _VehicleProxy(self)
         self._reset_vehicle()
+        self._gcs_busy = False
         self.gcs = gcs_factory(self) if gcs_factory is not None else None
         self.steps = 0
 
     def _reset_vehicle(self) -> None:
+        if self.config_hook is not None:  # parameters that apply at (re)start: EK_*
+            self.config_hook(self)
         self.nav = NavFilter(self.nav_config)
         self.flight = FlightCore(self.schedule, self.limits, self.flight_params)
         if self.mission_store is not None:
@@ -255,11 +259,14 @@ class AutopilotProcess:
                             pass
                         self.steps += 1
                         t = m.time_usec * 1e-6
-                        if t >= self.next_gcs_t:
-                            self.next_gcs_t = t + self.gcs_period_s
-                            self._check_failsafes(t)
+                        if t >= self.next_gcs_t or self._gcs_busy:
+                            if t >= self.next_gcs_t:
+                                self.next_gcs_t = t + self.gcs_period_s
+                                self._check_failsafes(t)
                             if self.gcs is not None:
-                                self.gcs.poll(t, self.status(), 0.0)
+                                # a link that just talked is polled every step: transfers
+                                # (missions, parameters) are not held to the poll period
+                                self._gcs_busy = self.gcs.poll(t, self.status(), 0.0) > 0
                         if until_s is not None and t >= until_s:
                             self.running = False
 

@@ -134,8 +134,11 @@ def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path |
         fs = proc.failsafes.p
         apply_failsafe_params(services.registry, fs)
         services.registry.add_listener(lambda change: apply_failsafe_params(services.registry, fs))
-        # navigation filter settings: at start (and every reboot, which rebuilds the filter)
-        proc.nav_config = nav_config(services.registry, proc.nav_config)
+        # navigation filter settings: at start and at every reboot (which rebuilds the filter)
+        def apply_restart_params(p):
+            p.nav_config = nav_config(services.registry, p.nav_config)
+
+        proc.config_hook = apply_restart_params
         # controller weights: design now, redesign in flight when one changes
         proc.set_weights(lqr_weights(services.registry, proc.weights))
         services.registry.add_listener(

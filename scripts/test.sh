@@ -6,4 +6,5 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/scripts/bootstrap.sh"
 cd "$root"
 .venv/bin/python -m ruff check sitl autopilot groundstation tests scripts
+.venv/bin/python scripts/gen_param_doc.py --check
 exec .venv/bin/python -m pytest "$@"

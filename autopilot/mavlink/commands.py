@@ -222,6 +222,8 @@ class CommandHandler:
             CMD_DO_SET_STANDARD_MODE: self._do_set_standard_mode,
             CMD_NAV_TAKEOFF: self._takeoff,
             CMD_NAV_LAND: lambda c, x: self.vehicle.land(),
+            # MAVProxy's `land`: with no landing sequence in the mission, land here (LAND mode)
+            C.MAV_CMD_DO_LAND_START: lambda c, x: self.vehicle.land(),
             CMD_NAV_RTL: lambda c, x: self.vehicle.return_to_launch(),
             CMD_NAV_LOITER_UNLIM: lambda c, x: self.vehicle.set_mode("LOITER"),
             CMD_CONDITION_YAW: self._condition_yaw,
