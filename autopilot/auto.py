@@ -72,7 +72,11 @@ class MissionRunner:
             fc.takeoff(it.z if it.z > 0 else fc.p.takeoff_alt_m)
 
     def landed(self, fc) -> None:
-        """Touchdown during a NAV_LAND item: the mission is complete."""
+        """Touchdown during a NAV_LAND or NAV_RETURN_TO_LAUNCH item: it is reached and the
+        mission is complete."""
+        if self._item is not None and not self.done:
+            self._reach(fc)
+        fc.rtl_in_auto = False
         self._complete(fc)
 
     def update(self, fc, dt: float) -> None:
@@ -163,7 +167,9 @@ class MissionRunner:
             tgt = self._target(fc, self._item)
             fc._start_land((tgt[0], tgt[1]) if self._item.x or self._item.y else None)
         elif cmd == NAV_RTL:
-            fc.set_mode("RTL")
+            # as ArduCopter: the return is flown inside AUTO; the item completes on landing
+            fc._start_rtl()
+            fc.rtl_in_auto = True
         else:
             self._leg(fc, self._target(fc, self._item))
 

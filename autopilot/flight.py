@@ -101,6 +101,7 @@ class FlightCore:
         self.fix_type = 0
         self.controls = [0.0, 0.0, -1.0, 0.0, 0.0]
         self.mission_runner = None  # AUTO executes this (set by the process; see auto.py)
+        self.rtl_in_auto = False  # a NAV_RETURN_TO_LAUNCH item flown without leaving AUTO
         self._prev_vel_ref = None
         self._acc_ff = [0.0, 0.0, 0.0]
         self._turning_to_track = False
@@ -187,6 +188,7 @@ class FlightCore:
             return CommandResult(ACCEPTED)
         prev = self.mode
         self.mode = name
+        self.rtl_in_auto = False
         if self.nav is not None and not self.landed:
             if name in ("LOITER", "GUIDED", "POSHOLD", "BRAKE", "ALT_HOLD", "STABILIZE"):
                 self._hold_here()
@@ -416,11 +418,12 @@ class FlightCore:
         pos = self._pos()
         if self.phase == "land":
             return self._land_velocity(dt)
-        if self.mode == "RTL":
+        if self.mode == "RTL" or self.rtl_in_auto:
             self._update_rtl()
             if self.phase == "land":
                 return self._land_velocity(dt)
-        if self.mode == "AUTO" and self.mission_runner is not None and self.phase != "takeoff":
+        if self.mode == "AUTO" and self.mission_runner is not None and self.phase != "takeoff" \
+                and not self.rtl_in_auto:
             self.mission_runner.update(self, dt)
             if self.phase == "land":
                 return self._land_velocity(dt)
@@ -440,7 +443,7 @@ class FlightCore:
                 g.v_cmd = out
                 return tuple(out)
         speed = self.speed_override or self.p.wp_speed
-        if self.mode == "RTL" and self.p.rtl_speed > 0:
+        if (self.mode == "RTL" or self.rtl_in_auto) and self.p.rtl_speed > 0:
             speed = self.p.rtl_speed
         if self._turning_to_track:
             # a helicopter turns its nose onto a long leg before it speeds up along it

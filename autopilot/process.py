@@ -124,6 +124,7 @@ class AutopilotProcess:
         self.last_sensor: HilSensorSample | None = None
         self._next_status_t = 0.0
         self._nav_ok = False
+        self._baro_alt_m: float | None = None
 
     def set_weights(self, weights: LqrWeights) -> None:
         """Redesign the controller with new LQR weights (in flight: the integrators stay)."""
@@ -184,11 +185,13 @@ class AutopilotProcess:
             return
         if self.origin is None:
             # horizontal origin from the first fix, height datum from the barometer (the
-            # vertical reference, NavConfig.height_source): GPS altitude errors (~1 m) do
-            # not enter the height
-            alt0 = self.last_sensor.pressure_alt_m if self.last_sensor is not None else fix.alt_msl_m
-            self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, alt0)
-            self.log(f"navigation origin {fix.lat_deg:.7f}, {fix.lon_deg:.7f}, {fix.alt_msl_m:.1f} m")
+            # vertical reference, NavConfig.height_source): GPS altitude errors (~1 m) do not
+            # enter the height. Without a barometer sample yet, wait for the next fix.
+            if self._baro_alt_m is None:
+                return
+            self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, self._baro_alt_m)
+            self.log(f"navigation origin {fix.lat_deg:.7f}, {fix.lon_deg:.7f}, "
+                     f"{self._baro_alt_m:.2f} m (barometric)")
         n, e, d = self.origin.lla_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
         self.nav.update_gps(fix.time_usec * 1e-6, (n, e, d), (fix.vn_m_s, fix.ve_m_s, fix.vd_m_s))
 
@@ -211,8 +214,10 @@ class AutopilotProcess:
         nav.predict(t, (s.xgyro_rad_s, s.ygyro_rad_s, s.zgyro_rad_s), (s.xacc_m_s2, s.yacc_m_s2, s.zacc_m_s2))
         if s.fields_updated & HIL_SENSOR_MAG:
             nav.update_mag(t, (s.xmag_gauss, s.ymag_gauss, s.zmag_gauss))
-        if s.fields_updated & HIL_SENSOR_BARO and self.origin is not None:
-            nav.update_baro(t, s.pressure_alt_m - self.origin.alt_m)
+        if s.fields_updated & HIL_SENSOR_BARO:
+            self._baro_alt_m = s.pressure_alt_m
+            if self.origin is not None:
+                nav.update_baro(t, s.pressure_alt_m - self.origin.alt_m)
         if t >= self._next_status_t:  # filter health at 20 Hz (status() is not free)
             st = nav.status(t)
             self._nav_ok = st.healthy and st.aligned
