@@ -28,7 +28,9 @@ Measures in one run:
   as PASS/FAIL lines (informational: exit code 0 either way unless ``--strict``);
 * where the time goes: CPU time of the SITL, the autopilot and this client per 2.5 ms step
   (from /proc, per flight phase), and the CPU that *other* processes used meanwhile (machine
-  busy time minus ours; above 0.25 cores a WARNING says the figures are not ours alone); in
+  busy time minus ours; above 0.25 cores a WARNING says the figures are not ours alone; it is
+  approximate, about +-0.15 cores: /proc/stat is sampled at the tick, per-process times are
+  not, so it can come out slightly negative on a quiet machine); in
   the fleet, the moments where telemetry showed wall time running ahead of sim time by more
   than 0.1 s (with the vehicle's phase); with ``--profile-seconds S``, both processes of one
   vehicle under cProfile for S sim seconds of a hover at --speedup 0, top 15 by tottime.
@@ -967,8 +969,11 @@ def print_text(rep: dict, out) -> None:
     w(f"          telemetry asked: {', '.join(f'{k} {v:g} Hz' for k, v in s['stream_rates_hz'].items())}")
     w()
     f = rep["flight"]
-    w(f"(a) one vehicle, lockstep --speedup 0, instance {f['instance']}: "
-      + ("flown" if f.get("ok") else f"FAILED: {f.get('error')}"))
+    if f.get("skipped"):
+        w("(a) one vehicle, lockstep --speedup 0: skipped (--skip-flight)")
+    else:
+        w(f"(a) one vehicle, lockstep --speedup 0, instance {f['instance']}: "
+          + ("flown" if f.get("ok") else f"FAILED: {f.get('error')}"))
     if f.get("phases"):
         w("    phase            sim s    wall s   sim/wall   CPU us per 2.5 ms step: sitl  autopilot  client"
           "   other processes, cores")
@@ -1110,8 +1115,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="bench_vehicle-") as root:
             try:
-                rep["flight"] = ({"instance": None, "ok": False, "error": "skipped", "rtf": math.nan}
-                                 if s.skip_flight else single_flight(s, root, registry))
+                rep["flight"] = ({"instance": None, "ok": False, "skipped": True, "error": "skipped (--skip-flight)",
+                                  "rtf": math.nan} if s.skip_flight else single_flight(s, root, registry))
                 runs = []
                 if not s.skip_fleet:
                     for n in counts:

@@ -151,7 +151,14 @@ class Controller:
               0.0, pqr[0], pqr[1], pqr[2], self.a1_hat - x0[9], self.b1_hat - x0[10])
         dd = (delta[0] - d0[0], delta[1] - d0[1], delta[2] - d0[2], delta[3] - d0[3])
         ra, rb = self._flap_a, self._flap_b
-        da1 = sum(a * b for a, b in zip(ra[0], dx)) + sum(a * b for a, b in zip(rb[0], dd))
-        db1 = sum(a * b for a, b in zip(ra[1], dx)) + sum(a * b for a, b in zip(rb[1], dd))
+        a0, a1r = ra
+        b0, b1r = rb
+        da1 = (a0[0] * dx[0] + a0[1] * dx[1] + a0[2] * dx[2] + a0[3] * dx[3] + a0[4] * dx[4]
+               + a0[6] * dx[6] + a0[7] * dx[7] + a0[8] * dx[8] + a0[9] * dx[9] + a0[10] * dx[10]
+               + b0[0] * dd[0] + b0[1] * dd[1] + b0[2] * dd[2] + b0[3] * dd[3])
+        db1 = (a1r[0] * dx[0] + a1r[1] * dx[1] + a1r[2] * dx[2] + a1r[3] * dx[3] + a1r[4] * dx[4]
+               + a1r[6] * dx[6] + a1r[7] * dx[7] + a1r[8] * dx[8] + a1r[9] * dx[9]
+               + a1r[10] * dx[10]
+               + b1r[0] * dd[0] + b1r[1] * dd[1] + b1r[2] * dd[2] + b1r[3] * dd[3])
         self.a1_hat += da1 * dt
         self.b1_hat += db1 * dt
