@@ -237,7 +237,21 @@ class AutopilotProcess:
     def run(self, until_s: float | None = None) -> None:
         self.hello()
         last_rx_wall = time.monotonic()
+        spin = False
         while self.running:
+            if spin:
+                # samples are coming faster than real time (lockstep at full speed): poll a
+                # short while for the next one before sleeping (see sitl.process SPIN_S)
+                spin_end = time.perf_counter() + 0.0003
+                while time.perf_counter() < spin_end:
+                    try:
+                        data = self.sock.recv(65536, socket.MSG_PEEK)
+                    except (BlockingIOError, InterruptedError):
+                        continue
+                    except OSError:
+                        break
+                    if data:
+                        break
             r, _, _ = select.select([self.sock], [], [], 0.2)
             if not r:
                 if self.gcs is not None:
@@ -251,7 +265,9 @@ class AutopilotProcess:
                     data, _ = self.sock.recvfrom(65536)
                 except (BlockingIOError, InterruptedError, OSError):
                     break
-                last_rx_wall = time.monotonic()
+                now_wall = time.monotonic()
+                spin = now_wall - last_rx_wall < 0.001
+                last_rx_wall = now_wall
                 for m in self.rx.feed(data):
                     if isinstance(m, HilGpsFix):
                         self.handle_gps(m)

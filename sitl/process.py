@@ -40,6 +40,8 @@ from sitl.truthlog import TruthLogWriter
 from sitl.world.airframe import STEP_US, TRUTH_EXTRAS, SimulatedAirframe
 
 FAILSAFE_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
+#: at --speedup 0, how long to poll for the autopilot's answer before blocking (s)
+SPIN_S = 0.0003
 
 
 @dataclass
@@ -234,6 +236,13 @@ class SitlProcess:
                     self.rx.expect(af.time_usec)
                     wait0 = time.monotonic()
                     last_send = wait0
+                    if self.speedup == 0:
+                        # as fast as possible: poll for the answer a short while before
+                        # sleeping in select -- a core that stays awake hands the lockstep
+                        # turn back without the wake-up latency of an idle core
+                        spin_end = time.perf_counter() + SPIN_S
+                        while self.rx.waiting and time.perf_counter() < spin_end:
+                            self._drain()
                     while self.running and self.rx.waiting:
                         r, _, _ = select.select([self.sock, self.ctl], [], [], 0.05)
                         if self.sock in r:
