@@ -156,10 +156,14 @@ def test_every_message_packs_even_from_nonsense_values(telem):
                         actuators=(nan, 7.0, -7.0, math.inf, nan, 0.3),
                         target_position_ned_m=(1.0, 2.0, -3.0), target_yaw_rad=0.2,
                         accel_m_s2=(1e9, nan, 0.0), temperature_c=1e9, wp_distance_m=1e9)
+    built = 0
     for mid in sorted(telem.supported_ids - {tm.AVAILABLE_MODES}):
         msg = telem.build(mid, st, 1e7)
         if msg is not None:
-            roundtrip(msg, mavdev if mid in (tm.CURRENT_MODE, tm.AVAILABLE_MODES) else mavlink2)
+            back = roundtrip(msg, mavdev if mid in (tm.CURRENT_MODE, tm.AVAILABLE_MODES) else mavlink2)
+            assert back.get_type() == msg.get_type()  # packed, sent and parsed back
+            built += 1
+    assert built >= 15  # nonsense values must not make a message unbuildable
 
 
 def test_available_modes_enumerate_every_mode_once(telem):

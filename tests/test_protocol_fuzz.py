@@ -293,12 +293,14 @@ def side_command(v: Vehicle, link: SideLink, cmd: int, *params: float) -> int:
 def test_fuzzed_links_do_not_disturb_a_hovering_vehicle(tmp_path):
     udp = SideLink("udp")  # bound before the vehicle starts: it sends its API stream here
     try:
-        _campaign(tmp_path, udp)
+        report = _campaign(tmp_path, udp)  # asserts hover, answers and rejections inside
     finally:
         udp.close()
+    # thousands of inputs on both links, as the note reports
+    assert all(sum(kinds.values()) > 1000 for kinds in report["inputs"].values()), report["inputs"]
 
 
-def _campaign(tmp_path, udp: SideLink) -> None:
+def _campaign(tmp_path, udp: SideLink) -> dict:
     report: dict = {}
     with Vehicle(INSTANCE, tmp_path) as v:
         v.keep.add("SYS_STATUS")
@@ -383,6 +385,7 @@ def _campaign(tmp_path, udp: SideLink) -> None:
             stderr = f.read()
     assert truth["t_s"][-1] >= t_last - 1.0  # the SITL stepped (in lockstep with the autopilot) to the end
     assert "Traceback" not in stderr, stderr[-3000:]
+    return report
 
 
 def _invalid_requests_are_rejected(v: Vehicle, tcp: SideLink, hold) -> None:
