@@ -28,11 +28,9 @@ Usage: ``.venv/bin/python scripts/bench_mavlink.py [--commands 500] [--param-rep
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import math
 import os
-import platform
 import random
 import signal
 import socket
@@ -41,6 +39,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from benchlib import loadavg as _loadavg
+from benchlib import machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -52,34 +53,10 @@ PHASE_SEED = 12345
 
 # ----------------------------------------------------------------------------- machine
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
-def _loadavg() -> list[float]:
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return []
 
 
-def machine_info() -> dict:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count() or 0
-    return {"cpu_model": _cpu_model(), "cores_logical": os.cpu_count() or 0, "cores_usable": usable,
-            "python": f"{platform.python_implementation()} {platform.python_version()}",
-            "platform": platform.platform(),
-            "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "loadavg_start": _loadavg()}
 
 
 def percentile(values: list[float], q: float) -> float:

@@ -30,12 +30,10 @@ Usage: ``.venv/bin/python scripts/bench_sitl.py [--lockstep-seconds 20] [--pacin
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import math
 import multiprocessing
 import os
-import platform
 import shutil
 import socket
 import subprocess
@@ -44,6 +42,9 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
+from benchlib import loadavg as _loadavg
+from benchlib import machine_info
 
 REQ_LOCKSTEP_RTF = 20.0
 REQ_PACING_P99_MS = 2.0
@@ -54,34 +55,10 @@ SPOOL_S, CLIMB_S, CLIMB_EXTRA = 2.5, 1.0, 0.3
 
 # ----------------------------------------------------------------------------- machine
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
-def _loadavg() -> list[float]:
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return []
 
 
-def machine_info() -> dict:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count() or 0
-    return {"cpu_model": _cpu_model(), "cores_logical": os.cpu_count() or 0, "cores_usable": usable,
-            "python": f"{platform.python_implementation()} {platform.python_version()}",
-            "platform": platform.platform(),
-            "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "loadavg_start": _loadavg()}
 
 
 # ----------------------------------------------------------------------------- control streams

@@ -59,11 +59,9 @@ Usage: ``.venv/bin/python scripts/bench_vehicle.py [--fleet 1,2,4,6,8] [--hover-
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import math
 import os
-import platform
 import re
 import shutil
 import signal
@@ -74,6 +72,9 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
+from benchlib import loadavg as _loadavg
+from benchlib import machine_info
 
 REQ_FLIGHT_RTF = 5.0
 REQ_FLEET_N = 4
@@ -93,6 +94,7 @@ COPTER_MODES = {"GUIDED": 4, "LAND": 9, "RTL": 6}
 #: (``python -c PROFILE_WRAPPER MODULE OUT ARGS...``); used by --profile-seconds only
 PROFILE_WRAPPER = """
 import cProfile, importlib, signal, sys
+
 module, out = sys.argv[1], sys.argv[2]
 sys.argv = [module, *sys.argv[3:]]
 prof = cProfile.Profile()
@@ -112,15 +114,6 @@ class BenchError(RuntimeError):
 
 # ----------------------------------------------------------------------------- machine
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
@@ -188,23 +181,8 @@ def wait_quiet(max_s: float, window_s: float = 3.0) -> dict:
                     "quiet": cores < BUSY_OTHERS_CORES}
 
 
-def _loadavg() -> list[float]:
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return []
 
 
-def machine_info() -> dict:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count() or 0
-    return {"cpu_model": _cpu_model(), "cores_logical": os.cpu_count() or 0, "cores_usable": usable,
-            "python": f"{platform.python_implementation()} {platform.python_version()}",
-            "platform": platform.platform(),
-            "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "loadavg_start": _loadavg()}
 
 
 # ----------------------------------------------------------------------------- processes
