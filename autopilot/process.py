@@ -124,6 +124,7 @@ class AutopilotProcess:
         self.last_sensor: HilSensorSample | None = None
         self._next_status_t = 0.0
         self._nav_ok = False
+        self._nav_status = None
         self._baro_alt_m: float | None = None
 
     def set_weights(self, weights: LqrWeights) -> None:
@@ -220,6 +221,7 @@ class AutopilotProcess:
                 nav.update_baro(t, s.pressure_alt_m - self.origin.alt_m)
         if t >= self._next_status_t:  # filter health at 20 Hz (status() is not free)
             st = nav.status(t)
+            self._nav_status = st
             self._nav_ok = st.healthy and st.aligned
             self._next_status_t = t + 0.05
         fix = self.last_gps.fix_type if self.last_gps is not None else 0
@@ -296,7 +298,7 @@ class AutopilotProcess:
         if fc.nav is None:
             return
         flying = fc.armed and not fc.landed
-        st = self.nav.status(t)
+        st = self._current_nav_status()
         hb = self.gcs.last_gcs_heartbeat_s if self.gcs is not None else None
         pos = fc.nav.pos_ned_m
         for action, text in self.failsafes.evaluate(
@@ -307,12 +309,18 @@ class AutopilotProcess:
             if action is not None and fc.mode != action:
                 fc.set_mode(action)
 
+    def _current_nav_status(self):
+        """The filter status computed at 20 Hz in the sample loop (status() is not free)."""
+        if self._nav_status is None:
+            self._nav_status = self.nav.status(self.last_t or 0.0)
+        return self._nav_status
+
     def status(self):
         """The flight core's VehicleStatus, completed with navigation and sensor data."""
         s = self.flight.status
         s.failsafe = bool(self.failsafes.active)
         sol = self.nav.solution() if self.nav.initialised else None
-        st = self.nav.status(self.last_t or 0.0)
+        st = self._current_nav_status()
         s.nav_healthy = st.healthy
         s.nav_aligned = st.aligned
         s.nav_reasons = st.reasons
