@@ -105,6 +105,8 @@ class FlightCore:
         self._prev_vel_ref = None
         self._acc_ff = [0.0, 0.0, 0.0]
         self._turning_to_track = False
+        #: why the fuel forbids arming (set by the process from the fuel gauge), or None
+        self.fuel_prearm: str | None = None
 
     # ------------------------------------------------------------------ helpers
     def _text(self, sev: int, text: str) -> None:
@@ -143,6 +145,8 @@ class FlightCore:
             if self.mode not in ("STABILIZE", "GUIDED", "LOITER", "ALT_HOLD", "POSHOLD", "AUTO",
                                  "BRAKE"):  # BRAKE: MAVSDK's "Hold" on the ArduPilot profile
                 reasons.append(f"cannot arm in {self.mode}")
+            if self.fuel_prearm is not None:  # at or below BATT_LOW_MAH
+                reasons.append(self.fuel_prearm)
             if reasons:
                 text = "PreArm: " + "; ".join(reasons)
                 self._text(SEV_CRITICAL, text)
@@ -499,7 +503,7 @@ class FlightCore:
                                                 (3 if self.phase == "takeoff" else 2))
         s.actuators = tuple(self.controls)
         s.prearm_ok = self.armed or (self.nav_ok and self.fix_type >= 3 and self.landed
-                                     and self.spool == 0.0)
+                                     and self.spool == 0.0 and self.fuel_prearm is None)
         s.rotor_spooled = self.rotor_spooled()
         s.target_position_ned_m = self.target_ned
         s.target_yaw_rad = self.target_yaw

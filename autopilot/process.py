@@ -4,7 +4,8 @@ Per HIL_SENSOR sample (the SITL's step tick, sent after the step's HIL_GPS):
 queued GPS fixes -> navigation filter (IMU predict, baro and magnetometer updates when their
 ``fields_updated`` bits say so) -> flight core -> HIL_ACTUATOR_CONTROLS stamped with the
 sample's time_usec. Every ``gcs_period_s`` of sim time the GCS server (MAVLink links,
-parameters, missions, telemetry) is polled with the vehicle status.
+parameters, missions, telemetry) is polled with the vehicle status, after the fuel gauge
+(:mod:`autopilot.fuel`, fed by the SITL's 4 Hz fuel-flow BATTERY_STATUS) and the failsafes.
 
 Sim time comes only from the HIL stamps. If the SITL's time goes backwards (it restarted),
 the filter and flight core are rebuilt and the vehicle starts over on the ground.
@@ -12,6 +13,7 @@ the filter and flight core are rebuilt and the vehicle starts over on the ground
 
 from __future__ import annotations
 
+import gc
 import math
 import select
 import socket
@@ -23,7 +25,10 @@ import numpy as np
 from autopilot.control.controller import ControlLimits
 from autopilot.control.design import LqrWeights, NominalDesignModel, design
 from autopilot.failsafe import Failsafes, distance_2d
+from autopilot.fence import FenceGeometry
 from autopilot.flight import FlightCore, FlightParams
+from autopilot.fuel import FuelGauge
+from autopilot.mavlink.mission import FENCE
 from autopilot.navigation.config import NavConfig
 from autopilot.navigation.ekf import NavFilter
 from sitl.common.frames import quaternion_to_euler
@@ -31,6 +36,7 @@ from sitl.common.geodesy import LocalFrame
 from sitl.common.hil.codec import (
     HIL_SENSOR_BARO,
     HIL_SENSOR_MAG,
+    HilFuelFlow,
     HilGpsFix,
     HilSensorSample,
     SensorReceiver,
@@ -102,7 +108,11 @@ class AutopilotProcess:
         self.running = True
         self.config_hook = None
         self.failsafes = Failsafes()
+        #: fuel gauge from the fuel-flow sensor; kept across reboots (the sensor's count is
+        #: cumulative since the SITL started)
+        self.fuel = FuelGauge()
         self.mission_store = None
+        self._fence_built_from: tuple | None = None  # (fence items, origin) of the geometry
         self._reboot = False
         self.vehicle = _VehicleProxy(self)
         self._reset_vehicle()
@@ -237,6 +247,10 @@ class AutopilotProcess:
             pass
 
     def run(self, until_s: float | None = None) -> None:
+        # start-up objects live as long as the process: keep them out of the collector's full
+        # passes (tens of ms each, a late step at --speedup 1; see sitl.process)
+        gc.collect()
+        gc.freeze()
         self.hello()
         last_rx_wall = time.monotonic()
         spin = False
@@ -285,6 +299,7 @@ class AutopilotProcess:
                         if t >= self.next_gcs_t or self._gcs_busy:
                             if t >= self.next_gcs_t:
                                 self.next_gcs_t = t + self.gcs_period_s
+                                self._update_fuel(t)
                                 self._check_failsafes(t)
                             if self.gcs is not None:
                                 # a link that just talked is polled every step: transfers
@@ -292,6 +307,8 @@ class AutopilotProcess:
                                 self._gcs_busy = self.gcs.poll(t, self.status(), 0.0) > 0
                         if until_s is not None and t >= until_s:
                             self.running = False
+                    elif isinstance(m, HilFuelFlow):  # 4 Hz, before its step's HIL_SENSOR
+                        self.fuel.on_sensor(self.last_t or 0.0, m.consumed_ml, m.flow_ml_h)
 
     def _check_failsafes(self, t: float) -> None:
         fc = self.flight
@@ -301,19 +318,56 @@ class AutopilotProcess:
         st = self._current_nav_status()
         hb = self.gcs.last_gcs_heartbeat_s if self.gcs is not None else None
         pos = fc.nav.pos_ned_m
+        geometry = self._fence_geometry()
         for action, text in self.failsafes.evaluate(
                 t, flying, fc.mode, st.healthy, hb, fc.home_ned[2] - pos[2],
-                distance_2d(pos, fc.home_ned)):
+                distance_2d(pos, fc.home_ned),
+                position_ne_m=(pos[0], pos[1]) if geometry is not None else None):
             fc._text(2, text)
             self.log(text)
             if action is not None and fc.mode != action:
                 fc.set_mode(action)
+
+    def _fence_geometry(self) -> FenceGeometry | None:
+        """The fence mission's zones in the navigation frame (``failsafes.fence_geometry``),
+        rebuilt only when the committed fence list (a new tuple at every commit) or the
+        origin changed; None without an origin or without zones."""
+        store = self.mission_store
+        if store is None:
+            return None
+        items = store.items(FENCE)
+        origin = self.origin
+        built = self._fence_built_from
+        if built is None or built[0] is not items or built[1] is not origin:
+            self._fence_built_from = (items, origin)
+            geometry = None
+            if items and origin is not None:
+                geometry = FenceGeometry.from_items(
+                    items, lambda lat, lon: origin.lla_to_ned(lat, lon, origin.alt_m)[:2])
+                for reason in geometry.rejected:
+                    self.flight._text(4, f"Fence: {reason}")
+                    self.log(f"fence: {reason}")
+                self.log(f"fence: {len(geometry.zones)} zone(s) from {len(items)} item(s)")
+                if not geometry:
+                    geometry = None
+            self.failsafes.fence_geometry = geometry
+        return self.failsafes.fence_geometry
 
     def _current_nav_status(self):
         """The filter status computed at 20 Hz in the sample loop (status() is not free)."""
         if self._nav_status is None:
             self._nav_status = self.nav.status(self.last_t or 0.0)
         return self._nav_status
+
+    def _update_fuel(self, t: float) -> None:
+        """The fuel gauge at the failsafe period: BATT_* from the failsafe settings, sensor
+        health (the engine should run while armed), the failsafe's input, the arming check."""
+        p = self.failsafes.p
+        g = self.fuel
+        g.configure(p.batt_capacity_ml, p.batt_low_ml, p.batt_crt_ml)
+        g.update(t, self.flight.armed)
+        self.failsafes.fuel_remaining_ml = g.remaining_ml
+        self.flight.fuel_prearm = g.prearm_failure()
 
     def status(self):
         """The flight core's VehicleStatus, completed with navigation and sensor data."""
@@ -354,6 +408,14 @@ class AutopilotProcess:
             s.gps_vel_m_s = math.hypot(g.vn_m_s, g.ve_m_s)
             s.gps_cog_deg = math.degrees(math.atan2(g.ve_m_s, g.vn_m_s)) % 360.0
             s.gps_time_s = g.time_usec * 1e-6
+        fuel = self.fuel
+        s.fuel_fraction = fuel.fraction
+        s.fuel_remaining_ml = fuel.remaining_ml
+        s.fuel_consumed_ml = fuel.consumed_ml
+        s.fuel_flow_ml_h = fuel.flow_ml_h
+        s.fuel_time_remaining_s = fuel.time_remaining_s
+        s.fuel_state = fuel.state
+        s.fuel_healthy = fuel.healthy
         return s
 
     def stop(self) -> None:

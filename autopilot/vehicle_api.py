@@ -74,8 +74,14 @@ class VehicleStatus:
     nav_bearing_deg: float = 0.0
     target_bearing_deg: float = 0.0
     xtrack_error_m: float = 0.0
-    # fuel / battery-equivalent
+    # fuel / battery-equivalent (the fuel gauge, autopilot/fuel.py; NaN: unknown)
     fuel_fraction: float = 1.0
+    fuel_remaining_ml: float = float("nan")
+    fuel_consumed_ml: float = float("nan")  # counted by the fuel-flow sensor since start
+    fuel_flow_ml_h: float = float("nan")
+    fuel_time_remaining_s: float = float("nan")  # at the current flow
+    fuel_state: str = "OK"  # OK, LOW, CRITICAL, EMPTY (BATT_LOW_MAH / BATT_CRT_MAH)
+    fuel_healthy: bool = True  # False: no fuel-flow sensor data while the engine runs
     # arming readiness and failsafe state (SYS_STATUS / HEARTBEAT system_status)
     prearm_ok: bool | None = None  # None: not reported (the link layer derives it)
     failsafe: bool = False

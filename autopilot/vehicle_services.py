@@ -84,11 +84,16 @@ FAILSAFE_PARAM_MAP = {
     "FENCE_ENABLE": ("fence_enable", int),
     "FENCE_TYPE": ("fence_type", int), "FENCE_ACTION": ("fence_action", int),
     "FENCE_ALT_MAX": ("fence_alt_max_m", float), "FENCE_RADIUS": ("fence_radius_m", float),
+    # fuel gauge and fuel failsafes (fuel-flow monitor: mAh = ml)
+    "BATT_CAPACITY": ("batt_capacity_ml", float), "BATT_LOW_MAH": ("batt_low_ml", float),
+    "BATT_CRT_MAH": ("batt_crt_ml", float), "BATT_FS_LOW_ACT": ("batt_fs_low_act", int),
+    "BATT_FS_CRT_ACT": ("batt_fs_crt_act", int),
 }
 
 
 def apply_failsafe_params(registry: ParamRegistry, fs) -> None:
-    """Copy the failsafe and fence parameters into ``fs`` (a FailsafeParams)."""
+    """Copy the failsafe, fence and fuel (BATT_*) parameters into ``fs`` (a FailsafeParams;
+    the process configures the fuel gauge from it)."""
     for name, (field, cast) in FAILSAFE_PARAM_MAP.items():
         if name in registry:
             setattr(fs, field, cast(registry.get(name)))

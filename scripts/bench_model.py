@@ -20,8 +20,11 @@ run least disturbed by other processes); the median is printed beside it. The ga
 stays enabled, as in the SITL loop; the precomputed trajectories are frozen out of its view
 (``gc.freeze``) so that they do not inflate its collections.
 
+``--backend`` picks the model implementation (``auto``: compiled when built, ``c``, ``python``:
+the reference); the report names the one used for the airframe and for the step.
+
 Usage: ``.venv/bin/python scripts/bench_model.py [--seconds 20] [--repeats 10] [--json]
-[--strict] [--no-jsbsim]``.
+[--strict] [--no-jsbsim] [--backend auto|c|python]``.
 """
 
 from __future__ import annotations
@@ -417,7 +420,8 @@ def format_report(res: dict) -> str:
         f"{st['repeats']} repeats, gc enabled (set-up data frozen)",
         "  figures      : min over repeats (median in brackets)",
         "",
-        f"X-Cell model (sitl.model, {res['xcell']['profile']} profile, servos in the loop)",
+        f"X-Cell model (sitl.model, {res['xcell']['profile']} profile, servos in the loop, "
+        f"{res['xcell']['backend']} airframe, {res['xcell']['step_backend']} step)",
         f"  trajectory   : trim + {res['xcell']['excitation']}",
     ]
     conds = [k for k, _ in CONDITIONS]
@@ -474,10 +478,10 @@ def format_report(res: dict) -> str:
     return "\n".join(lines)
 
 
-def run_benchmark(seconds: float, repeats: int, use_jsbsim: bool) -> dict:
+def run_benchmark(seconds: float, repeats: int, use_jsbsim: bool, backend: str = "auto") -> dict:
     machine = machine_info()
     n_steps = max(1, round(seconds * RATE_HZ))
-    model = XCellModel(options=PHYSICAL)
+    model = XCellModel(options=PHYSICAL, backend=backend)
     stepper = Stepper(model, h_s=STEP_S)
     cases = {key: XCellCase(model, stepper, speed, n_steps) for key, speed in CONDITIONS}
 
@@ -505,7 +509,8 @@ def run_benchmark(seconds: float, repeats: int, use_jsbsim: bool) -> dict:
             jsb_case.run_once()
     machine["loadavg_end"] = _loadavg()
 
-    xcell = {"profile": PHYSICAL.name, "h_s": STEP_S, "excitation": EXCITATION_TEXT}
+    xcell = {"profile": PHYSICAL.name, "backend": model.backend, "step_backend": stepper.backend,
+             "h_s": STEP_S, "excitation": EXCITATION_TEXT}
     xcell.update({key: case.result() for key, case in cases.items()})
     res = {
         "machine": machine,
@@ -539,13 +544,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     ap.add_argument("--strict", action="store_true", help="exit 1 if the 50 us requirement fails")
     ap.add_argument("--no-jsbsim", action="store_true", help="skip the JSBSim comparison")
+    ap.add_argument("--backend", choices=("auto", "c", "python"), default="auto",
+                    help="model implementation: auto (compiled when built), c or python (default auto)")
     args = ap.parse_args(argv)
     if not (args.seconds > 0.0 and math.isfinite(args.seconds)):
         ap.error("--seconds must be a positive number")
     if args.repeats < 1:
         ap.error("--repeats must be at least 1")
 
-    res = run_benchmark(args.seconds, args.repeats, not args.no_jsbsim)
+    res = run_benchmark(args.seconds, args.repeats, not args.no_jsbsim, args.backend)
     skipped = res["jsbsim"].get("skipped", "")
     if skipped and not args.no_jsbsim:
         print(f"bench_model: JSBSim comparison skipped: {skipped}", file=sys.stderr)

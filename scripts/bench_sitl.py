@@ -10,7 +10,10 @@ Measures in one run:
   ground (rotor stopped) and in flight (engine on, collective down for 2.5 s while the rotor
   spools up, lift-off on trim collective + 0.3 for 1 s, then the open-loop hover trim; the
   airborne fraction is reported from the truth log). Real-time factor = sim s / wall s between
-  the client's first and last HIL_SENSOR;
+  the client's first and last HIL_SENSOR; each profile runs ``--repeats`` times (3) and the
+  median run is reported with the spread (this machine's figures vary by +-15 % run to run).
+  The echo client answers like the project's autopilot does: it polls its socket for up to
+  0.3 ms for the next sample before blocking in select;
 * **pacing lateness** at ``--speedup 1`` with 1, 4 and 8 instances running together, each with
   its own echo client in its own process, over ``--pacing-seconds`` of sim time: p50/p99/max
   from each SITL's final JSON summary (the SITL measures how late each step's frames leave
@@ -23,7 +26,7 @@ Instances start at ``--base-instance`` (default 70, away from a developer's 0..9
 tests' 20..60); busy ports are skipped. Truth logs go to a temporary directory. Every process
 the benchmark starts is stopped before it exits.
 
-Usage: ``.venv/bin/python scripts/bench_sitl.py [--lockstep-seconds 20] [--pacing-seconds 15]
+Usage: ``.venv/bin/python scripts/bench_sitl.py [--lockstep-seconds 20] [--repeats 3] [--pacing-seconds 15]
 [--instances 1,4,8] [--json] [--quick] [--strict]``.
 """
 
@@ -34,6 +37,7 @@ import json
 import math
 import multiprocessing
 import os
+import select
 import shutil
 import socket
 import subprocess
@@ -108,37 +112,50 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
     if go is not None and not go.wait(timeout_s):
         raise TimeoutError(f"instance {instance}: no go")
     send(hello, addr)
-    sock.settimeout(0.01)
+    sock.setblocking(False)  # polled below; select() does the blocking waits
     last = -1
     t_first = t_last = None
     deadline = time.monotonic() + timeout_s
     answered = 0
+    spin_s = 0.0003  # like the autopilot: poll briefly for the next sample before blocking
+    clock = time.perf_counter
+    wait = select.select
     try:
         while last < n_steps - 1:
-            try:
-                data = recv(65536)
-            except TimeoutError:
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"instance {instance}: stuck at step {last}") from None
-                send(frames[last] if last >= 0 else hello, addr)  # lost datagram or no peer yet
-                continue
+            data = None
+            if t_first is not None:
+                spin_end = clock() + spin_s
+                while clock() < spin_end:
+                    try:
+                        data = recv(65536)
+                        break
+                    except BlockingIOError:
+                        pass
+            if data is None:
+                if not wait([sock], [], [], 0.01 if t_first is None else 0.5)[0]:
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(f"instance {instance}: stuck at step {last}")
+                    send(frames[last] if last >= 0 else hello, addr)  # lost datagram or no peer yet
+                    continue
+                try:
+                    data = recv(65536)
+                except BlockingIOError:
+                    continue
             for m in feed(data):
                 if type(m) is sample_type:
                     k = m.time_usec // STEP_US
                     if t_first is None:
-                        t_first = time.perf_counter()
-                        sock.settimeout(0.5)
+                        t_first = clock()
                     send(frames[k], addr)
                     answered += 1
                     last = k
         t_last = time.perf_counter()
         # the SITL ends the run (its --duration) after this answer; drain until it is quiet
-        sock.settimeout(0.05)
-        try:
-            while True:
+        while wait([sock], [], [], 0.05)[0]:
+            try:
                 recv(65536)
-        except (TimeoutError, OSError):
-            pass
+            except OSError:
+                break
     finally:
         sock.close()
     out = {"instance": instance, "steps": answered, "wall_s": t_last - t_first,
@@ -264,6 +281,14 @@ def lockstep_run(profile: str, seconds: float, base: int, log_dir: str) -> dict:
     return out
 
 
+def median_run(runs: list[dict]) -> dict:
+    """The run with the median real-time factor, with every run's factor in ``rtf_runs``."""
+    ordered = sorted(runs, key=lambda r: r["rtf"])
+    out = dict(ordered[(len(ordered) - 1) // 2])
+    out["rtf_runs"] = [r["rtf"] for r in runs]
+    return out
+
+
 def pacing_run(n_instances: int, seconds: float, base: int, log_dir: str) -> dict:
     """n instances at --speedup 1 together, each with an echo client process (parked: the
     lateness is the SITL's own, the client's work is minimal)."""
@@ -334,6 +359,9 @@ def print_text(rep: dict) -> None:
             extra = f"  airborne {100 * r['airborne_fraction']:.0f} %, max height {r['max_height_m']:.1f} m"
         print(f"  {r['profile']:<7} {r['sim_s']:7.2f} s sim in {r['wall_s']:6.2f} s wall: "
               f"{r['rtf']:6.2f}x real time (SITL's own figure {r['sitl_rtf']:.2f}x){extra}")
+        if len(r["rtf_runs"]) > 1:
+            print(f"          median of {len(r['rtf_runs'])} runs: "
+                  + ", ".join(f"{v:.2f}x" for v in r["rtf_runs"]))
     print()
     print("pacing at --speedup 1 (lateness of each step's frames against the real-time schedule)")
     print("  inst  worst p99 ms  worst max ms  median p50 ms  reanchors  per instance p50/p99/max ms")
@@ -352,25 +380,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pacing-seconds", type=float, default=15.0)
     ap.add_argument("--instances", default="1,4,8", help="comma-separated instance counts for pacing")
     ap.add_argument("--base-instance", type=int, default=70)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="lockstep runs per profile; the median run is reported (and the spread)")
     ap.add_argument("--quick", action="store_true", help="tiny settings (smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     ap.add_argument("--strict", action="store_true", help="exit 1 if a requirement fails")
     args = ap.parse_args(argv)
     if args.quick:
-        args.lockstep_seconds, args.pacing_seconds, args.instances = 1.0, 1.0, "1,2"
+        args.lockstep_seconds, args.pacing_seconds, args.instances, args.repeats = 1.0, 1.0, "1,2", 1
     counts = [int(v) for v in args.instances.split(",") if v.strip()]
-    if not counts or min(counts) < 1 or args.lockstep_seconds <= 0 or args.pacing_seconds <= 0:
+    if not counts or min(counts) < 1 or args.lockstep_seconds <= 0 or args.pacing_seconds <= 0 \
+            or args.repeats < 1:
         ap.error("--instances needs positive counts and the durations must be > 0")
     # the flight profile needs the spool-up and the climb to be in flight at all
     flight_s = max(args.lockstep_seconds, SPOOL_S + CLIMB_S + 1.0)
     rep = {"machine": machine_info(),
            "settings": {"lockstep_seconds": args.lockstep_seconds, "flight_seconds": flight_s,
                         "pacing_seconds": args.pacing_seconds, "instances": counts,
-                        "base_instance": args.base_instance, "quick": args.quick}}
+                        "base_instance": args.base_instance, "quick": args.quick,
+                        "repeats": args.repeats}}
     with tempfile.TemporaryDirectory(prefix="bench_sitl-") as logs:
         rep["lockstep"] = {
-            "parked": lockstep_run("parked", args.lockstep_seconds, args.base_instance, logs),
-            "flight": lockstep_run("flight", flight_s, args.base_instance, logs),
+            "parked": median_run([lockstep_run("parked", args.lockstep_seconds, args.base_instance, logs)
+                                  for _ in range(args.repeats)]),
+            "flight": median_run([lockstep_run("flight", flight_s, args.base_instance, logs)
+                                  for _ in range(args.repeats)]),
         }
         rep["pacing"] = [pacing_run(n, args.pacing_seconds, args.base_instance, logs) for n in counts]
     rep["machine"]["loadavg_end"] = _loadavg()

@@ -578,7 +578,7 @@ class Link:
         while True:
             tries += 1
             r = self.command(self.MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
-            if r == 0:
+            if r in (0, self.MAV.MAV_RESULT_IN_PROGRESS):  # IN_PROGRESS: the final ACK follows
                 return tries
             if r != self.MAV.MAV_RESULT_TEMPORARILY_REJECTED or self.sim_s - t0 > sim_timeout_s:
                 raise BenchError(f"instance {self.instance}: NAV_TAKEOFF answered {r}")
@@ -678,7 +678,7 @@ def fly_profile(link: Link, s: argparse.Namespace, cpu: CpuMeter) -> dict:
                 raise BenchError(f"leg not flown within {leg_timeout:g} s sim ({dist:.1f} m to go)")
         clock.mark("leg", max_speed_m_s=max_speed, target_sends=sends)
         r = link.command(MAV.MAV_CMD_NAV_LAND)
-        if r != 0:
+        if r not in (0, MAV.MAV_RESULT_IN_PROGRESS):
             raise BenchError(f"NAV_LAND answered {r}")
         link.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and not link.armed,
                       150.0, "disarmed HEARTBEAT after landing")

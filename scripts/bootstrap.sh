@@ -8,7 +8,10 @@ if [ ! -x "$root/.venv/bin/python" ]; then
     echo "bootstrap: creating $root/.venv" >&2
     "$py" -m venv "$root/.venv"
 fi
-stamp="$root/.venv/.installed-$(sha1sum "$root/pyproject.toml" | cut -c1-12)"
+# the stamp covers what the install builds from: the project file, setup.py and the C sources
+# of the compiled physics fast path (an edited .c file is rebuilt by the next bootstrap)
+hash="$(cd "$root" && { cat pyproject.toml setup.py sitl/model/*.c 2>/dev/null || true; } | sha1sum | cut -c1-12)"
+stamp="$root/.venv/.installed-$hash"
 if [ ! -f "$stamp" ]; then
     echo "bootstrap: installing the project into .venv" >&2
     "$root/.venv/bin/python" -m pip install --quiet --upgrade pip

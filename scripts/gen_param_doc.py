@@ -80,11 +80,11 @@ NOT_WIRED = "not read by the flight code yet"
 NOTES: dict[str, str] = {
     "SYSID_THISMAV": "MAVLink system id of every link; read when the autopilot process "
                      "starts (a MAVLink reboot does not re-read it)",
-    "FS_GCS_ENABLE": "1-3 RTL, 4-5 LAND, 2 keeps flying an AUTO mission; any MAV_TYPE_GCS "
-                     "heartbeat counts, whatever its system id",
+    "FS_GCS_ENABLE": "1-3 RTL, 4-5 LAND, 2 keeps flying an AUTO mission; only MAV_TYPE_GCS "
+                     "heartbeats from SYSID_MYGCS count",
     "FENCE_ENABLE": "also sets the geofence bits of SYS_STATUS",
-    "FENCE_TYPE": "bits 1 (max altitude) and 2 (circle) are enforced; 4 (fence items) and "
-                  "8 (min altitude) are not",
+    "FENCE_TYPE": "bits 1 (max altitude), 2 (circle around home) and 4 (inclusion/exclusion "
+                  "polygons and circles of the fence mission) are enforced; 8 (min altitude) is not",
     "FENCE_ACTION": "0 report only, 2 LAND, any other value RTL",
     "FS_EKF_ACTION": "copied to the failsafe settings, but the EKF failsafe always lands "
                      "today",

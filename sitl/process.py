@@ -3,9 +3,10 @@
 Per 400 Hz step in lockstep (default, ARCHITECTURE §3):
 
 1. the airframe samples its sensors at the current sim time t_k;
-2. HIL_GPS (when a fix is due, 4 Hz), HIL_STATE_QUATERNION (truth, every ``truth_every``
-   steps) and, last, HIL_SENSOR (every step: the step's tick) go to the autopilot, one MAVLink
-   frame per datagram, to the address the autopilot last sent from;
+2. HIL_GPS (when a fix is due, 4 Hz), the fuel-flow sensor's BATTERY_STATUS (4 Hz, at
+   t = 0, 0.25 s, ...: the steps of the default GPS rate), HIL_STATE_QUATERNION (truth, every
+   ``truth_every`` steps) and, last, HIL_SENSOR (every step: the step's tick) go to the
+   autopilot, one MAVLink frame per datagram, to the address the autopilot last sent from;
 3. the SITL waits for HIL_ACTUATOR_CONTROLS stamped t_k. Sim time holds while it waits; after
    ``silence_notice_s`` of wall time it says so once, and every ``resend_s`` it sends the same
    frames again (a lost datagram does not hang the pair);
@@ -24,6 +25,7 @@ A text control socket on 127.0.0.1:4660+N takes one command per datagram and ans
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import select
@@ -40,6 +42,8 @@ from sitl.truthlog import TruthLogWriter
 from sitl.world.airframe import STEP_US, TRUTH_EXTRAS, SimulatedAirframe
 
 FAILSAFE_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
+#: steps between two fuel-flow sensor messages (BATTERY_STATUS at 4 Hz, at t = 0, 0.25 s, ...)
+FUEL_SENSOR_EVERY = round(250_000 / STEP_US)
 #: at --speedup 0, how long to poll for the autopilot's answer before blocking (s)
 SPIN_S = 0.0003
 
@@ -109,8 +113,11 @@ class SitlProcess:
         self.steps = 0
         self._pending = None
         self._seen_events = 0
+        self._fuel_reported = False  # the 'fuel exhausted' event has been logged
         self.wait_notices = 0
         self.resends = 0
+        #: wall time spent waiting for the autopilot's answers (lockstep, from the 2nd step), s
+        self.wait_s = 0.0
 
     # --- I/O helpers ----------------------------------------------------------------------------
     def _send(self, frames: list[bytes]) -> None:
@@ -172,7 +179,12 @@ class SitlProcess:
                 "peer": list(self.peer) if self.peer else None, "on_ground": af.ground.on_ground,
                 "crashed": af.ground.crashed, "faults": af.faults_mask(),
                 "link": self.rx.stats.as_dict(), "pacing": self.pacing.summary(),
-                "events": [(e.kind, e.t_s, e.vertical_speed_m_s) for e in af.ground.events[-10:]]}
+                "events": [(e.kind, e.t_s, e.vertical_speed_m_s) for e in af.ground.events[-10:]],
+                "fuel": self.fuel_status()}
+
+    def fuel_status(self) -> dict:
+        """The tank (ml) and when it ran dry (``exhausted_t_s``, None while fuel is left)."""
+        return {**self.af.fuel.summary(), "exhausted_t_s": self.af.fuel_exhausted_t_s}
 
     # --- the loop ----------------------------------------------------------------------------
     def _frames(self, imu, gps) -> list[bytes]:
@@ -184,6 +196,9 @@ class SitlProcess:
             frames.append(self.enc.hil_gps(
                 gps.time_usec, gps.lat_deg, gps.lon_deg, gps.alt_m, gps.vn_m_s, gps.ve_m_s,
                 gps.vd_m_s, gps.fix_type, gps.hdop, gps.vdop, gps.satellites_visible))
+        if af.step_count % FUEL_SENSOR_EVERY == 0:  # the fuel-flow sensor, 4 Hz
+            tank = af.fuel
+            frames.append(self.enc.fuel_flow(tank.consumed_ml, tank.flow_ml_s * 3600.0))
         if self.steps % self.truth_every == 0:
             x = af.x
             lat, lon, alt = self.frame.ned_to_lla(x[9], x[10], x[11])
@@ -200,6 +215,10 @@ class SitlProcess:
     def run(self) -> dict:
         """Run until stopped (``stop`` command, :meth:`stop`, duration). Returns the summary."""
         af = self.af
+        # everything built so far (modules, model, sensors) lives as long as the process: keep
+        # it out of the collector, whose full passes over it took ~30 ms -- a paced step late
+        gc.collect()
+        gc.freeze()
         t_wall0 = time.monotonic()
         anchor_wall = t_wall0
         anchor_sim = af.time_s
@@ -223,11 +242,13 @@ class SitlProcess:
                         anchor_wall, anchor_sim = now, af.time_s
                         late = 0.0
                     self.pacing.lateness_s.append(late)
-                self._drain()
+                if self.free_run:
+                    self._drain()  # (in lockstep the wait below reads the socket)
                 self._send(frames)
                 # work that does not need this step's controls overlaps the autopilot's turn
                 self._after_step()
-                self._poll_control()
+                if not self.steps & 7:  # the text control socket: every 8th step (20 ms sim)
+                    self._poll_control()
                 t_k, x_k = af.time_s, af.x
                 if self.free_run:
                     ctl = self._free_run_controls()
@@ -235,6 +256,7 @@ class SitlProcess:
                 else:
                     self.rx.expect(af.time_usec)
                     wait0 = time.monotonic()
+                    wait_t0 = time.perf_counter()
                     last_send = wait0
                     if self.speedup == 0:
                         # as fast as possible: poll for the answer a short while before
@@ -269,6 +291,8 @@ class SitlProcess:
                     if announced:
                         self.log(f"autopilot answering, sim time runs from {af.time_s:.4f} s")
                         announced = False
+                    if self.steps:  # the first wait is for the autopilot to start
+                        self.wait_s += time.perf_counter() - wait_t0
                     c = self.rx.last_controls
                     af.advance(c.controls, c.armed)
                 self.steps += 1
@@ -283,7 +307,9 @@ class SitlProcess:
         summary = {"steps": self.steps, "sim_s": af.time_s, "wall_s": wall,
                    "rtf": af.time_s / wall if wall > 0 else math.inf,
                    "pacing": self.pacing.summary(), "link": self.rx.stats.as_dict(),
-                   "resends": self.resends, "crashed": af.ground.crashed}
+                   "resends": self.resends, "crashed": af.ground.crashed,
+                   "lockstep_wait_s": self.wait_s,
+                   "fuel": self.fuel_status()}
         return summary
 
     def _after_step(self) -> None:
@@ -301,6 +327,10 @@ class SitlProcess:
                      + (f", vertical speed {e.vertical_speed_m_s:.2f} m/s"
                         if e.kind in ("touchdown", "hard_landing") else ""))
         self._seen_events = len(events)
+        if af.fuel_exhausted_t_s is not None and not self._fuel_reported:
+            self._fuel_reported = True
+            self.log(f"fuel: exhausted at {af.fuel_exhausted_t_s:.2f} s, engine stopped "
+                     f"({af.fuel.consumed_ml:.1f} ml burnt, {af.fuel.leaked_ml:.1f} ml leaked)")
 
     def _free_run_controls(self):
         self._drain()

@@ -33,6 +33,12 @@ run. See ``sitl/scenarios/example.toml`` for a file that uses every section.
     sensor names are its keys, every key must be a field of the dataclass and the value must
     fit the field's type; :func:`apply_sensor_overrides` then builds the overridden config.
 
+``[fuel]``
+    The glow-engine fuel tank (:mod:`sitl.world.fuel`): ``capacity_ml`` (ml > 0, default 500),
+    ``initial_ml`` (ml, 0..capacity_ml, default full), ``bsfc_kg_per_kwh`` (brake-specific fuel
+    consumption, kg/kWh > 0, default 1.8), ``density_kg_per_l`` (kg/L > 0, default 0.80). No
+    table: the default tank, full.
+
 ``[[fault]]`` (any number)
     Common keys: ``t`` (s >= 0, required in a file), ``kind`` (below), optional ``id`` (unique
     name; default ``fault<N>``, N = 1-based position in the file), optional end: ``duration``
@@ -57,6 +63,8 @@ run. See ``sitl/scenarios/example.toml`` for a file that uses every section.
     cg_shift               ``offset_body_m`` [x, y, z]
     gps_loss               (none): no GPS fixes
     gyro_bias_jump         ``bias_rad_s`` [x, y, z], added to the gyro bias
+    fuel_leak              ``rate_ml_s`` (> 0): the tank leaks; the fuel-flow sensor does not
+                           see it (several leaks add up)
     clear                  ``target`` (a fault id, or ``"all"``) or ``target_kind`` (a kind,
                            optionally with ``channel``): ends matching active faults
     =====================  ==================================================================
@@ -166,6 +174,17 @@ class Gust:
         return (k * a[0], k * a[1], k * a[2])
 
 
+@dataclass(frozen=True)
+class Fuel:
+    """The fuel tank: capacity and initial fuel in ml (initial None: full), BSFC in kg/kWh,
+    density in kg/L (defaults: :mod:`sitl.world.fuel`)."""
+
+    capacity_ml: float = 500.0
+    initial_ml: float | None = None
+    bsfc_kg_per_kwh: float = 1.8
+    density_kg_per_l: float = 0.80
+
+
 # --- faults ------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, kw_only=True)
@@ -268,6 +287,14 @@ class GyroBiasJump(Fault):
 
 
 @dataclass(frozen=True, kw_only=True)
+class FuelLeak(Fault):
+    """The tank leaks ``rate_ml_s`` (ml/s) upstream of the fuel-flow sensor (it does not see it)."""
+
+    KIND: ClassVar[str] = "fuel_leak"
+    rate_ml_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
 class ClearFault(Fault):
     """Ends active faults: the one with id ``target`` (``"all"``: every one), or every one of
     kind ``target_kind`` (on ``channel`` if given)."""
@@ -287,7 +314,7 @@ class ClearFault(Fault):
 
 FAULT_CLASSES: dict[str, type[Fault]] = {c.KIND: c for c in (
     ActuatorLoss, ActuatorStuck, ActuatorBias, ActuatorRateLimit, EnginePowerLoss,
-    TailRotorLoss, PayloadChange, CgShift, GpsLoss, GyroBiasJump, ClearFault)}
+    TailRotorLoss, PayloadChange, CgShift, GpsLoss, GyroBiasJump, FuelLeak, ClearFault)}
 FAULT_KINDS = tuple(FAULT_CLASSES)
 _ACTUATOR_KINDS = ("actuator_loe", "actuator_stuck", "actuator_bias", "actuator_rate_limit")
 
@@ -422,6 +449,8 @@ _FAULT_PARAMS: dict[str, dict[str, tuple[str, _Parser, bool]]] = {
     "cg_shift": {"offset_body_m": ("offset_body_m", _vec3, True)},
     "gps_loss": {},
     "gyro_bias_jump": {"bias_rad_s": ("bias_rad_s", _vec3, True)},
+    "fuel_leak": {"rate_ml_s": ("rate_ml_s",
+                                lambda v, c, k: _number(v, c, k, 0.0, lo_open=True), True)},
     "clear": {"target": ("target", _string, False),
               "target_kind": ("target_kind",
                               lambda v, c, k: _choice(v, c, k, FAULT_KINDS[:-1]), False),
@@ -565,6 +594,7 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     source_path: str | None = None
     source_text: str = ""
+    fuel: Fuel = Fuel()
 
     def fault_schedule(self) -> FaultSchedule:
         """A fresh schedule of this scenario's faults."""
@@ -579,7 +609,7 @@ class Scenario:
         return (n, e, d)
 
 
-_TOP_KEYS = ("scenario", "home", "wind", "turbulence", "gust", "sensors", "fault")
+_TOP_KEYS = ("scenario", "home", "wind", "turbulence", "gust", "sensors", "fuel", "fault")
 
 
 def _array_of_tables(v: Any, ctx: _Ctx, name: str) -> list:
@@ -601,6 +631,27 @@ def _parse_wind(t: Mapping[str, Any], ctx: _Ctx) -> Wind:
     return Wind(_number(t.get("speed", 0.0), ctx, "speed", 0.0),
                 _number(t.get("direction", 0.0), ctx, "direction", 0.0, 360.0) % 360.0,
                 _number(t.get("vertical", 0.0), ctx, "vertical"))
+
+
+#: a sanity bound on the tank (ml): no model helicopter carries 20 L
+_MAX_TANK_ML = 20000.0
+
+
+def _parse_fuel(t: Mapping[str, Any], ctx: _Ctx) -> Fuel:
+    _check_keys(t, ctx, ("capacity_ml", "initial_ml", "bsfc_kg_per_kwh", "density_kg_per_l"))
+    cap = _number(t.get("capacity_ml", 500.0), ctx, "capacity_ml", 0.0, _MAX_TANK_ML,
+                  lo_open=True)
+    initial = None
+    if "initial_ml" in t:
+        initial = _number(t["initial_ml"], ctx, "initial_ml", 0.0)
+        if initial > cap:
+            raise ctx.error("initial_ml", f"must be <= capacity_ml ({cap:g} ml), "
+                                          f"got {initial:g}")
+    return Fuel(cap, initial,
+                _number(t.get("bsfc_kg_per_kwh", 1.8), ctx, "bsfc_kg_per_kwh", 0.0, 10.0,
+                        lo_open=True),
+                _number(t.get("density_kg_per_l", 0.80), ctx, "density_kg_per_l", 0.0, 2.0,
+                        lo_open=True))
 
 
 def _parse_turbulence(t: Mapping[str, Any], ctx: _Ctx) -> Turbulence:
@@ -740,7 +791,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         raise ScenarioError(f"TOML syntax error: {e}", file=fname) from None
     top = _Ctx(fname, "(top level)")
     _check_keys(doc, top, _TOP_KEYS)
-    for k in ("scenario", "home", "wind", "turbulence", "sensors"):
+    for k in ("scenario", "home", "wind", "turbulence", "sensors", "fuel"):
         if k in doc and not isinstance(doc[k], dict):
             raise top.error(k, f"expected a table [{k}], got {_describe(doc[k])}")
 
@@ -759,6 +810,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         _parse_gust(g, _Ctx(fname, f"[[gust]] #{i + 1}"))
         for i, g in enumerate(_array_of_tables(doc.get("gust", []), top, "gust")))
     sensors = _parse_sensors(doc.get("sensors", {}), _Ctx(fname, "sensors"), sensor_configs)
+    fuel = _parse_fuel(doc.get("fuel", {}), _Ctx(fname, "fuel"))
 
     faults: list[Fault] = []
     by_id: dict[str, Fault] = {}
@@ -778,7 +830,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         by_id[f.id] = f
         faults.append(f)
     return Scenario(name, description, duration, home, wind, turb, gusts, sensors,
-                    tuple(faults), fname if path is not None else None, text)
+                    tuple(faults), fname if path is not None else None, text, fuel)
 
 
 def load_scenario(path: str | os.PathLike, *,
@@ -921,7 +973,8 @@ class FaultSchedule:
 __all__ = [
     "CHANNEL_NAMES", "FAULT_CLASSES", "FAULT_KINDS", "TURBULENCE_LEVELS", "ActuatorBias",
     "ActuatorLoss", "ActuatorRateLimit", "ActuatorStuck", "CgShift", "ClearFault",
-    "EnginePowerLoss", "Fault", "FaultEvent", "FaultSchedule", "GpsLoss", "Gust",
+    "EnginePowerLoss", "Fault", "FaultEvent", "FaultSchedule", "Fuel", "FuelLeak", "GpsLoss",
+    "Gust",
     "GyroBiasJump", "Home", "PayloadChange", "Scenario", "ScenarioError", "TailRotorLoss",
     "Turbulence", "Wind", "apply_sensor_overrides", "fault_bit_legend", "load_scenario",
     "parse_fault_command", "parse_fault_dict", "parse_scenario",

@@ -129,13 +129,15 @@ def test_arm_throttle_takeoff_rtl_and_land_fly_the_vehicle(session):
     while True:
         mark = mp.send("takeoff 10")
         ack = mp.expect(link, r"NAV_TAKEOFF: (\w+)", mark).group(1)
-        if ack == "ACCEPTED":
+        if ack == "IN_PROGRESS":  # accepted: progress updates, the final ACK at the height
             break
         assert ack == "TEMPORARILY_REJECTED", mp.output(mark)
         assert link.sim_s - t_arm < 30.0, "takeoff still refused 30 s after arming\n" + mp.output()
         link.wait_sim(1.0)
     link.wait(lambda: link.position_ned()[2] < z_ground - 9.5, 40.0, "10 m above the take-off point")
     mp.expect(link, r"Takeoff complete", mark)
+    mp.expect(link, r"NAV_TAKEOFF: ACCEPTED", mark)
+    assert not mp.find(r"NAV_TAKEOFF: (?!IN_PROGRESS|ACCEPTED)", mark), mp.output(mark)
     # fly 20 m north with MAVProxy's "guided LAT LON ALT" (a MISSION_ITEM_INT with current=2)
     gp = link.last("GLOBAL_POSITION_INT")
     here = LocalFrame(gp.lat * 1e-7, gp.lon * 1e-7, 0.0)

@@ -138,9 +138,11 @@ class Client:
         await self.retry(self.action.arm, "arm")
         await self.until(lambda: self.latest("armed"), 5.0, "armed telemetry")
         await self.action.set_takeoff_altitude(alt_m)
+        # takeoff() returns with the final COMMAND_ACK, sent once the vehicle holds at the altitude
+        # (IN_PROGRESS ACKs with progress before that keep MAVSDK waiting)
         await self.retry(self.action.takeoff, "takeoff")
         await self.until(lambda: (p := self.latest("position")) is not None and p.relative_altitude_m > alt_m - 0.5,
-                         40.0, "take-off altitude")
+                         2.0, "take-off altitude when takeoff() returned")
 
 
 def run(coro):
@@ -198,9 +200,9 @@ def test_mavsdk_arms_takes_off_flies_goto_returns_to_launch_and_lands(link):
             await c.action.return_to_launch()
             await c.until(lambda: c.latest("flight_mode") == FlightMode.RETURN_TO_LAUNCH, 5.0, "RTL mode")
             await c.until(lambda: c.position_ok(home.latitude_deg, home.longitude_deg, 2.0), 40.0, "back home")
-            await c.action.land()
+            await c.action.land()  # returns with the final ACK: landed and disarmed
             await c.until(lambda: c.latest("flight_mode") == FlightMode.LAND, 5.0, "LAND mode")
-            await c.until(lambda: c.latest("armed") is False, 90.0, "landed and disarmed")
+            await c.until(lambda: c.latest("armed") is False, 3.0, "disarmed when land() returned")
             assert c.latest("landed_state") == LandedState.ON_GROUND
             assert c.latest("in_air") is False
             rec["modes"] = {m for _, m in c.samples["flight_mode"]}

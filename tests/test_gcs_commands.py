@@ -25,6 +25,7 @@ from tests.test_gcs_harness import (
     wait_until,
 )
 
+IN_PROGRESS = M.MAV_RESULT_IN_PROGRESS
 POS_ONLY = 0b0000_1111_1111_1000  # velocity, acceleration, yaw, yaw rate ignored
 POS_YAW = POS_ONLY & ~(1 << 10)
 VEL_ONLY_YAW_RATE = 0b0000_0101_1100_0111  # position, acceleration, yaw ignored
@@ -87,8 +88,19 @@ def test_mode_changes_by_do_set_mode_set_mode_message_and_pymavlink_set_mode(h, 
 
 
 def test_takeoff_land_and_rtl_commands(h, c):
+    h.update(armed=True, mode="GUIDED")
     command_long(c, h.sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 12.5)
-    assert wait_ack(c, M.MAV_CMD_NAV_TAKEOFF).result == ACCEPTED
+    ack = wait_ack(c, M.MAV_CMD_NAV_TAKEOFF)
+    assert (ack.result, ack.progress) == (IN_PROGRESS, 0)
+    assert (ack.target_system, ack.target_component) == (GCS_SYS, GCS_COMP)
+    # the vehicle reports it is up and holding: the final ACK follows on the same link
+    h.update(time_s=h.t + 1.0, landed=False, landed_state=2, position_ned_m=(1.0, 2.0, -13.0),
+             target_position_ned_m=(1.0, 2.0, -13.0))
+    ack = wait_msg(c, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_NAV_TAKEOFF
+                   and m.result != IN_PROGRESS)
+    assert ack is not None and ack.result == ACCEPTED
+    assert (ack.target_system, ack.target_component) == (GCS_SYS, GCS_COMP)
+    h.update(landed=True, landed_state=1, armed=False)  # on the ground: LAND has nothing to wait for
     command_long(c, h.sysid, M.MAV_CMD_NAV_LAND)
     assert wait_ack(c, M.MAV_CMD_NAV_LAND).result == ACCEPTED
     h.vehicle.results["return_to_launch"] = CommandResult(FAILED)
@@ -96,7 +108,7 @@ def test_takeoff_land_and_rtl_commands(h, c):
     assert wait_ack(c, M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == FAILED
     c.mav.command_int_send(h.sysid, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                            M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 7.0)
-    assert wait_ack(c, M.MAV_CMD_NAV_TAKEOFF).result == ACCEPTED
+    assert wait_ack(c, M.MAV_CMD_NAV_TAKEOFF).result == IN_PROGRESS
     assert h.vehicle.named("takeoff") == [(12.5,), (7.0,)]
     assert h.vehicle.named("land") == [()] and h.vehicle.named("return_to_launch") == [()]
 
@@ -286,6 +298,31 @@ def test_gcs_heartbeats_are_tracked_but_other_heartbeats_are_not(h, c):
     c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert wait_until(lambda: h.server.last_gcs_heartbeat_s is not None)
     assert h.server.last_gcs_heartbeat_s >= t_before
+
+
+def test_only_gcs_heartbeats_from_sysid_mygcs_reset_the_gcs_failsafe_timer(h, c):
+    """ArduPilot's SYSID_MYGCS (default 255): a ground station with another system id, e.g.
+    MAVSDK's default 245, is served but does not keep the GCS failsafe quiet."""
+    other = h.tcp_client(source_system=245)
+    assert other.wait_heartbeat(timeout=5) is not None
+    other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    command_long(other, h.sysid, M.MAV_CMD_NAV_LAND)  # marker: the heartbeat was handled
+    assert wait_ack(other, M.MAV_CMD_NAV_LAND) is not None
+    assert h.server.last_gcs_heartbeat_s is None
+    assert any(lk.last_gcs_heartbeat_s is not None for lk in h.server.links.active)  # link-level: any GCS
+    # SYSID_MYGCS = 245: now that one counts and 255 does not
+    c.param_set_send("SYSID_MYGCS", 245)
+    pv = wait_msg(c, "PARAM_VALUE", lambda m: m.param_id == "SYSID_MYGCS")
+    assert pv is not None and pv.param_value == 245
+    t_before = h.t
+    other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    assert wait_until(lambda: h.server.last_gcs_heartbeat_s is not None)
+    heard = h.server.last_gcs_heartbeat_s
+    assert heard >= t_before
+    c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # system id 255
+    command_long(c, h.sysid, M.MAV_CMD_NAV_LAND)
+    assert wait_ack(c, M.MAV_CMD_NAV_LAND) is not None
+    assert h.server.last_gcs_heartbeat_s == heard
 
 
 def test_param_set_is_echoed_and_stored(h, c):

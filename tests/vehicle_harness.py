@@ -156,12 +156,22 @@ class Vehicle:
         z_ground = self.local_position()[2]
         while True:
             r = self.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
-            if r == 0:
+            if r == MAV.MAV_RESULT_IN_PROGRESS:  # accepted; the final ACCEPTED comes at the height
                 break
             assert self.sim_s - t_arm < 30, f"takeoff refused ({r})\n" + self.errors()
             self.wait_sim(self.sim_s + 1.0)
+        n_acks = len(self.msgs.get("COMMAND_ACK", []))
         self.wait_until(lambda m: m.get_type() == "LOCAL_POSITION_NED"
                         and m.z < z_ground - (alt_m - 0.5), 60, "take-off height")
+
+        def final_ack():
+            return next((a for a in self.msgs.get("COMMAND_ACK", [])[n_acks:]
+                         if a.command == MAV.MAV_CMD_NAV_TAKEOFF
+                         and a.result != MAV.MAV_RESULT_IN_PROGRESS), None)
+
+        if final_ack() is None:
+            self.wait_until(lambda m: final_ack() is not None, 20, "the final take-off COMMAND_ACK")
+        assert final_ack().result == MAV.MAV_RESULT_ACCEPTED, final_ack()
 
     # --- truth ---------------------------------------------------------------------------
     def stop(self):

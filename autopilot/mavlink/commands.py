@@ -8,9 +8,15 @@ texts to report).  The facade (:mod:`autopilot.mavlink.gcs`) does the sending.
 Messages (ArduPilot Copter behaviour unless said otherwise)
 -----------------------------------------------------------
 * COMMAND_LONG / COMMAND_INT addressed to us (target system ours or 0, component ours or 0)
-  -> one COMMAND_ACK (result from the :class:`CommandResult`, target = the sender).  The
-  vehicle may answer IN_PROGRESS; there is no later final ACK (the seam has no completion
-  callback).  Unknown commands -> MAV_RESULT_UNSUPPORTED.
+  -> one COMMAND_ACK (result from the :class:`CommandResult`, target = the sender).  Unknown
+  commands -> MAV_RESULT_UNSUPPORTED.  Long commands (NAV_TAKEOFF, NAV_LAND, DO_LAND_START)
+  follow the command protocol's IN_PROGRESS sequence instead (:mod:`autopilot.mavlink.progress`):
+  accepted -> IN_PROGRESS (progress 0) at once, IN_PROGRESS updates every 0.5 s of sim time
+  from :meth:`CommandHandler.tick`, then one final ACK (ACCEPTED at the altitude / landed and
+  disarmed, FAILED when the vehicle leaves the operation), all to the sender on the link it
+  used; an identical retry while one runs is answered IN_PROGRESS and does not restart it;
+  a rejection stays one final ACK; a land command on the ground is one ACCEPTED.  Any other
+  command the vehicle answers IN_PROGRESS gets that single ACK (no completion is tracked).
 * SET_MODE -> like DO_SET_MODE, acknowledged with ``command`` = 11 (the SET_MODE message id),
   as ArduPilot does.
 * SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT -> goto_ned / goto_global / set_velocity_ned /
@@ -42,7 +48,9 @@ with CUSTOM_MODE_ENABLED + Copter custom mode number; base mode 128 alone = safe
 accepted as a no-op; anything else DENIED; unknown mode numbers FAILED with "No such mode"),
 DO_SET_STANDARD_MODE (POSITION_HOLD -> LOITER, ALTITUDE_HOLD -> ALT_HOLD, SAFE_RECOVERY ->
 RTL, MISSION -> AUTO, LAND -> LAND; others DENIED), NAV_TAKEOFF (altitude above home: param7
-/ z), NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM (-> LOITER), CONDITION_YAW,
+/ z; IN_PROGRESS until at the altitude), NAV_LAND and DO_LAND_START (LAND mode; IN_PROGRESS
+until landed and disarmed), NAV_RETURN_TO_LAUNCH (a mode change: one ACK, not tracked),
+NAV_LOITER_UNLIM (-> LOITER), CONDITION_YAW,
 DO_CHANGE_SPEED (types 0/1; climb/descent speed types UNSUPPORTED; speed <= 0 FAILED),
 DO_REPOSITION (GUIDED, or any mode with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE -> GUIDED first;
 lat/lon 0/0 = here; yaw ignored as ArduPilot does; param1 > 0 sets the speed; COMMAND_LONG
@@ -66,6 +74,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot.mavlink import telemetry as tm
+from autopilot.mavlink.progress import CommandProgress, ProgressOutput, command_key
 from autopilot.mavlink.wire import MAV, addressed_to, source_of
 from autopilot.vehicle_api import MODE_NAMES, CommandResult, VehicleCommands, VehicleStatus
 
@@ -165,6 +174,7 @@ class _Ctx:
     out: Outbox
     after_ack: list[Any] = field(default_factory=list)
     before_ack: list[Any] = field(default_factory=list)
+    route: Any = None  # where the message came from (opaque; the facade passes the link)
 
 
 def _wrap_pi(a: float) -> float:
@@ -204,6 +214,8 @@ class CommandHandler:
         self.reboot_cb = reboot_cb
         self.reboot_requested = False
         self.mav = telemetry.mav
+        #: IN_PROGRESS updates and final ACKs of NAV_TAKEOFF / NAV_LAND / DO_LAND_START
+        self.progress = CommandProgress(self.mav)
         #: the last CommandResult of a SET_POSITION_TARGET_* (there is no ACK to carry it)
         self.last_target_result: CommandResult | None = None
         self._messages: dict[str, Callable[[Any, _Ctx], None]] = {
@@ -250,13 +262,18 @@ class CommandHandler:
 
     # -- entry point ----------------------------------------------------------------------
     def handle(self, msg: Any, streams: Any, status: VehicleStatus, now_s: float,
-               out: Outbox) -> bool:
-        """Handle ``msg`` (from a link whose schedule is ``streams``); False when not ours."""
+               out: Outbox, route: Any = None) -> bool:
+        """Handle ``msg`` (from a link whose schedule is ``streams``); False when not ours.
+        ``route``: where later ACKs of a long command go (see :attr:`progress`)."""
         h = self._messages.get(msg.get_type())
         if h is None:
             return False
-        h(msg, _Ctx(streams, status, float(now_s), out))
+        h(msg, _Ctx(streams, status, float(now_s), out, route=route))
         return True
+
+    def tick(self, status: VehicleStatus, now_s: float) -> ProgressOutput:
+        """Progress updates and final ACKs of the long commands (every poll)."""
+        return self.progress.tick(status, now_s)
 
     def _addressed(self, msg: Any) -> bool:
         return addressed_to(msg, self.system_id, self.component_id)
@@ -277,6 +294,15 @@ class CommandHandler:
         self._run(cmd, ctx)
 
     def _run(self, cmd: Cmd, ctx: _Ctx) -> None:
+        tracked = self.progress.is_tracked(cmd.command)
+        key = None
+        if tracked:
+            key = command_key(cmd.command, (cmd.p1, cmd.p2, cmd.p3, cmd.p4, cmd.x, cmd.y, cmd.z))
+            progress = self.progress.repeat(cmd.command, key, cmd.sender, ctx.route)
+            if progress is not None:  # a retry of the command in progress: not restarted
+                ctx.out.reply.append(self.mav.command_ack_encode(
+                    cmd.command, IN_PROGRESS, progress, 0, cmd.sender[0], cmd.sender[1]))
+                return
         handler = self._commands.get(cmd.command)
         if handler is None:
             result: Any = UNSUPPORTED
@@ -289,8 +315,12 @@ class CommandHandler:
         code, text = self._code(result)
         if text and code not in (ACCEPTED, IN_PROGRESS):
             ctx.out.texts.append((MAV.MAV_SEVERITY_WARNING, text))
+        progress = 0
+        if tracked and code in (ACCEPTED, IN_PROGRESS):
+            code, progress = self.progress.start(cmd.command, key, cmd.sender, ctx.route,
+                                                 ctx.status, ctx.now_s)
         ctx.out.reply.extend(ctx.before_ack)
-        ctx.out.reply.append(self.mav.command_ack_encode(cmd.command, code, 0, 0,
+        ctx.out.reply.append(self.mav.command_ack_encode(cmd.command, code, progress, 0,
                                                           cmd.sender[0], cmd.sender[1]))
         ctx.out.reply.extend(ctx.after_ack)
 

@@ -12,7 +12,8 @@ Wiring (the autopilot process loop)::
 :meth:`GcsServer.poll` reads every link (one ``select``; ``wall_timeout_s`` > 0 lets an idle
 loop wait for input), dispatches each message (HEARTBEAT bookkeeping, PARAM_* to the one
 :class:`ParamService`, MISSION_* to the one :class:`MissionService`, commands and targets to
-the vehicle), runs both services' ``tick``, reports vehicle events (home changed ->
+the vehicle), runs both services' ``tick`` and the commands' (IN_PROGRESS updates and final
+ACKs of long commands, sent to the link and sender of the command), reports vehicle events (home changed ->
 HOME_POSITION to all links and ``MissionStore.set_home``; mode changed -> CURRENT_MODE;
 current mission item changed -> MISSION_CURRENT; items reached -> MISSION_ITEM_REACHED, from
 ``status.mission_items_reached`` or ``vehicle.mission_runner.reached``, lists this server
@@ -44,6 +45,7 @@ from autopilot.vehicle_api import VehicleCommands, VehicleStatus
 log = logging.getLogger(__name__)
 
 MAV_TYPE_GCS = MAV.MAV_TYPE_GCS
+DEFAULT_MY_GCS_SYSID = 255
 _MISSING = object()
 
 BANNER = ("X-Cell 60 SITL autopilot (ArduCopter 4.5 protocol profile)", "Frame: HELI")
@@ -110,8 +112,10 @@ class GcsServer:
     # -- public ---------------------------------------------------------------------------
     @property
     def last_gcs_heartbeat_s(self) -> float | None:
-        """Sim time of the last HEARTBEAT from a MAV_TYPE_GCS sender on any link (None:
-        none since start or since sim time last went backwards), for the GCS-loss failsafe."""
+        """Sim time of the last HEARTBEAT from our ground station on any link: MAV_TYPE_GCS
+        and system id SYSID_MYGCS (ArduPilot: only SYSID_MYGCS keeps the GCS failsafe quiet;
+        other ground stations, e.g. MAVSDK's default 245, do not).  None: none since start or
+        since sim time last went backwards.  ``Link.last_gcs_heartbeat_s`` counts any GCS."""
         return self._last_gcs_heartbeat_s
 
     @property
@@ -141,6 +145,10 @@ class GcsServer:
             self._route(m, now)
         for m in self.missions.tick(now):
             self._route(m, now)
+        progress = self.commands.tick(status, now)
+        for route, m in progress.sends:
+            self._route(m, now, route)
+        texts.extend(progress.texts)
         self._events(status, now)
         self._report_texts(status, texts, now)
         self._send_streams(status, now)
@@ -187,6 +195,12 @@ class GcsServer:
         for key in [k for k, lk in self._peer_link.items() if lk is link]:
             del self._peer_link[key]
 
+    def _my_gcs_sysid(self) -> int:
+        """SYSID_MYGCS (255 without the parameter): the ground station whose heartbeats
+        keep the GCS failsafe quiet."""
+        reg = self.params.registry
+        return int(reg.get("SYSID_MYGCS")) if "SYSID_MYGCS" in reg else DEFAULT_MY_GCS_SYSID
+
     def _fence_enabled(self) -> bool:
         reg = self.params.registry
         return "FENCE_ENABLE" in reg and bool(reg.get("FENCE_ENABLE"))
@@ -210,7 +224,8 @@ class GcsServer:
             if mtype == "HEARTBEAT":
                 if int(msg.type) == MAV_TYPE_GCS:
                     link.last_gcs_heartbeat_s = now
-                    self._last_gcs_heartbeat_s = now
+                    if src[0] == self._my_gcs_sysid():
+                        self._last_gcs_heartbeat_s = now
                 return
             if mtype in self._param_types:
                 if mtype == "PARAM_REQUEST_LIST" and addressed_to(msg, self.system_id,
@@ -224,7 +239,7 @@ class GcsServer:
                     self._route(m, now, link)
                 return
             box = Outbox()
-            if self.commands.handle(msg, link.streams, status, now, box):
+            if self.commands.handle(msg, link.streams, status, now, box, route=link):
                 for m in box.reply:
                     link.send_message(m, now)
                 for m in box.broadcast:

@@ -580,6 +580,9 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
     # --- identity / GCS failsafe -----------------------------------------------------------
     ("SYSID_THISMAV", I16, 1, 1, 255, "", "MAVLink system id of this vehicle",
      {"reboot_required": True}),
+    ("SYSID_MYGCS", I16, 255, 1, 255, "", "MAVLink system id of the ground station whose "
+     "HEARTBEATs (MAV_TYPE_GCS) keep the GCS failsafe from triggering; heartbeats from other "
+     "system ids (e.g. MAVSDK's default 245) do not count. Takes effect at once"),
     ("FS_GCS_ENABLE", I8, 0, 0, 5, "", "GCS failsafe action",
      {"values": {0: "Disabled", 1: "RTL", 2: "RTL or continue mission in AUTO",
                  3: "SmartRTL or RTL (RTL here)", 4: "SmartRTL or Land (Land here)",
@@ -589,7 +592,9 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
     # --- geofence --------------------------------------------------------------------------
     ("FENCE_ENABLE", I8, 0, 0, 1, "", "Geofence enable", {"values": {0: "Off", 1: "On"}}),
     ("FENCE_TYPE", I8, 7, 0, 15, "", "Enabled fence types (bitmask): 1 max altitude, "
-     "2 circle around home, 4 polygons/circles from the fence mission, 8 min altitude"),
+     "2 circle around home, 4 inclusion/exclusion polygons and circles from the fence "
+     "mission (stay inside every inclusion zone and outside every exclusion zone), "
+     "8 min altitude"),
     ("FENCE_ACTION", I8, 1, 0, 5, "", "Fence breach action",
      {"values": {0: "Report only", 1: "RTL or Land", 2: "Always Land",
                  3: "SmartRTL or RTL or Land", 4: "Brake or Land", 5: "SmartRTL or Land"}}),
@@ -612,13 +617,26 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      "without altitude"),
     ("ANGLE_MAX", I16, 3000, 1000, 8000, "cdeg", "Maximum lean angle in all modes"),
     ("ARMING_CHECK", I32, 1, 0, 1, "", "Pre-arm checks: 1 all (filter healthy, 3D fix, on the "
-     "ground, rotor stopped), 0 none"),
+     "ground, rotor stopped, fuel above BATT_LOW_MAH), 0 none"),
     ("DISARM_DELAY", I8, 10, 0, 127, "s", "Auto-disarm delay after landing (0 = off)"),
     # --- EKF failsafe ----------------------------------------------------------------------
     ("FS_EKF_ACTION", I8, 1, 1, 3, "", "Navigation filter failsafe action",
      {"values": {1: "Land", 2: "AltHold", 3: "Land even in STABILIZE"}}),
     ("FS_EKF_THRESH", F, 0.8, 0.0, 1.0, "", "0 disables the navigation-filter failsafe; above 0 "
      "it acts when the filter reports unhealthy (innovation gates, timeouts)"),
+    # --- fuel: ArduPilot's battery monitor in its fuel-flow meaning (1 mAh = 1 ml) ----------
+    ("BATT_CAPACITY", I32, 500, 10, 20000, "ml", "Fuel tank capacity (fuel-flow monitor: "
+     "mAh = ml); the gauge assumes a full tank at start and subtracts the metered flow"),
+    ("BATT_LOW_MAH", F, 100.0, 0.0, 20000.0, "ml", "Fuel remaining that triggers the low-fuel "
+     "failsafe and refuses arming (0 = off; ArduPilot defaults to 0, on here for a glow "
+     "helicopter)"),
+    ("BATT_CRT_MAH", F, 50.0, 0.0, 20000.0, "ml", "Fuel remaining that triggers the critical-"
+     "fuel failsafe (0 = off; ArduPilot defaults to 0, on here for a glow helicopter)"),
+    ("BATT_FS_LOW_ACT", I8, 2, 0, 2, "", "Low-fuel failsafe action (ArduPilot defaults to 0, "
+     "RTL here for a glow helicopter)", {"values": {0: "Warn only", 1: "Land", 2: "RTL"}}),
+    ("BATT_FS_CRT_ACT", I8, 1, 0, 2, "", "Critical-fuel failsafe action (ArduPilot defaults "
+     "to 0, Land here for a glow helicopter)", {"values": {0: "Warn only", 1: "Land",
+                                                           2: "RTL"}}),
     # --- controller: LQR weights of the design (changing one redesigns the gains in flight) -
     ("XC_LQR_Q_UV", F, 1.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on horizontal body-velocity error"),
     ("XC_LQR_Q_W", F, 4.0, 0.0, 1000.0, "s^2/m^2", "LQR weight on vertical body-velocity error"),

@@ -20,7 +20,8 @@ SYS_STATUS bits present/enabled/healthy: 3D gyro, 3D accel (healthy while the IM
 non-zero specific force), 3D mag (non-zero field), absolute pressure (> 0 hPa), GPS (healthy
 with a 3-D fix), AHRS (healthy = ``nav_healthy``), angular-rate/attitude/yaw controllers,
 z and xy controllers (enabled in the modes that use them), motor outputs (enabled when
-armed), battery (fuel, healthy while fuel remains) and PREARM_CHECK (healthy when the
+armed), battery (fuel, healthy while fuel remains and ``fuel_healthy``: the fuel-flow sensor
+reports) and PREARM_CHECK (healthy when the
 vehicle would arm: ``status.prearm_ok`` if the flight core provides it, else armed or
 (navigation healthy and aligned, 3-D fix, on the ground); ArduPilot keeps the last pre-arm
 result while armed) and geofence (present/enabled with FENCE_ENABLE, healthy unless
@@ -31,7 +32,15 @@ received (served on request, MAVSDK asks every 2 s), armable = PREARM_CHECK heal
 Optional status attributes (read with ``getattr`` so the flight core can add them later):
 ``prearm_ok`` (bool), ``failsafe`` (bool), ``fence_breached`` (bool), ``ekf_flags`` (int),
 ``nav_variances``
-((velocity, pos_horiz, pos_vert, compass, terrain)), ``unix_time_us`` (int).
+((velocity, pos_horiz, pos_vert, compass, terrain)), ``unix_time_us`` (int), and the fuel
+gauge's ``fuel_flow_ml_h``, ``fuel_consumed_ml``, ``fuel_time_remaining_s``, ``fuel_state``,
+``fuel_healthy``.
+
+Fuel (BATTERY_STATUS id 0, PROPULSION, and SYS_STATUS): the fuel gauge in ArduPilot's
+fuel-flow battery-monitor convention, 1 mAh = 1 ml and 1 A = 1 L/h (:func:`fuel_fields`):
+current_consumed = ml counted, current_battery = flow in cA (10 ml/h), battery_remaining =
+% of BATT_CAPACITY, time_remaining = remaining / flow, charge_state OK / LOW / CRITICAL /
+EMERGENCY (empty) from BATT_LOW_MAH / BATT_CRT_MAH; no voltages (UINT16_MAX), no energy (-1).
 
 Streams (per link, on sim time)
 -------------------------------
@@ -298,7 +307,7 @@ def sensor_bits(status: VehicleStatus, fence_enabled: bool = False) -> tuple[int
         healthy |= SENSOR_GPS
     if status.nav_healthy:
         healthy |= SENSOR_AHRS
-    if status.fuel_fraction > 0.0:
+    if status.fuel_fraction > 0.0 and getattr(status, "fuel_healthy", True):
         healthy |= SENSOR_BATTERY
     if prearm_ok(status):
         healthy |= SENSOR_PREARM
@@ -310,6 +319,30 @@ def sensor_bits(status: VehicleStatus, fence_enabled: bool = False) -> tuple[int
     if not getattr(status, "fence_breached", False):
         healthy |= SENSOR_FENCE
     return present, enabled, healthy
+
+
+#: fuel gauge state (autopilot/fuel.py) -> MAV_BATTERY_CHARGE_STATE
+_CHARGE_STATES = {"OK": MAV.MAV_BATTERY_CHARGE_STATE_OK, "LOW": MAV.MAV_BATTERY_CHARGE_STATE_LOW,
+                  "CRITICAL": MAV.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                  "EMPTY": MAV.MAV_BATTERY_CHARGE_STATE_EMERGENCY}
+
+
+def fuel_fields(status: VehicleStatus) -> tuple[int, int, int, int, int]:
+    """The fuel gauge in battery-monitor units (fuel-flow convention 1 mAh = 1 ml, 1 A = 1 L/h):
+    (current cA = flow / 10 ml/h or -1, consumed mAh = ml or -1, remaining % or -1,
+    time remaining s or 0, MAV_BATTERY_CHARGE_STATE). Unknown values (NaN) get the
+    message's 'not provided' value; nothing left (or an unknown fraction) is EMERGENCY."""
+    frac = status.fuel_fraction
+    current_ca = _int(getattr(status, "fuel_flow_ml_h", math.nan) * 0.1, 0, _I16_MAX, -1)
+    consumed = _int(getattr(status, "fuel_consumed_ml", math.nan), 0, 2**31 - 1, -1)
+    remaining = _int(frac * 100.0, 0, 100, -1)
+    time_remaining = _int(getattr(status, "fuel_time_remaining_s", math.nan), 0, 2**31 - 1, 0)
+    if not frac > 0.0:
+        state = MAV.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    else:
+        state = _CHARGE_STATES.get(getattr(status, "fuel_state", "OK"),
+                                   MAV.MAV_BATTERY_CHARGE_STATE_UNDEFINED)
+    return current_ca, consumed, remaining, time_remaining, state
 
 
 def ekf_flags_of(status: VehicleStatus) -> int:
@@ -446,8 +479,8 @@ class Telemetry:
         fence = bool(self.fence_enabled()) if self.fence_enabled is not None else False
         present, enabled, healthy = sensor_bits(status, fence)
         errors = self.comm_errors() if self.comm_errors is not None else 0
-        remaining = _int(status.fuel_fraction * 100.0, 0, 100, -1)
-        return self.mav.sys_status_encode(present, enabled, healthy, 0, _U16_UNKNOWN, -1,
+        current_ca, _, remaining, _, _ = fuel_fields(status)
+        return self.mav.sys_status_encode(present, enabled, healthy, 0, _U16_UNKNOWN, current_ca,
                                           remaining, 0, _int(errors, 0, 65535), 0, 0, 0, 0)
 
     def extended_sys_state(self, status: VehicleStatus, now_s: float = 0.0) -> Any:
@@ -461,12 +494,11 @@ class Telemetry:
         return self.mav.system_time_encode(max(0, unix_us), _ms(now_s))
 
     def battery_status(self, status: VehicleStatus, now_s: float = 0.0) -> Any:
-        remaining = _int(status.fuel_fraction * 100.0, 0, 100, -1)
-        state = (MAV.MAV_BATTERY_CHARGE_STATE_OK if status.fuel_fraction > 0.0
-                 else MAV.MAV_BATTERY_CHARGE_STATE_EMERGENCY)
+        current_ca, consumed_ml, remaining, time_remaining_s, state = fuel_fields(status)
         return self.mav.battery_status_encode(
             0, MAV.MAV_BATTERY_FUNCTION_PROPULSION, MAV.MAV_BATTERY_TYPE_UNKNOWN, _I16_MAX,
-            [_U16_UNKNOWN] * 10, -1, -1, -1, remaining, 0, state)
+            [_U16_UNKNOWN] * 10, current_ca, consumed_ml, -1, remaining, time_remaining_s,
+            state)
 
     def ekf_status_report(self, status: VehicleStatus, now_s: float = 0.0) -> Any:
         var = getattr(status, "nav_variances", None) or (0.0, 0.0, 0.0, 0.0, 0.0)

@@ -11,6 +11,10 @@ digital heading-hold gyros of model helicopters.
 This is an exact rewrite of ``XCellModel.rhs`` for the servo states (tested against a fine
 RK4 of the continuous servo equations) that costs one small update per step instead of four
 derivative evaluations.
+
+With a compiled airframe (``model.backend == "c"``) the whole step -- servo update, four
+airframe evaluations, RK4 sums -- runs in C (:func:`sitl.model.fast.build_c_step`), a
+transcription of the Python ``step`` below that gives the same result.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .actuators import servo_channels
+from .fast import build_c_step
 from .state import SERVO0
 from .xcell import XCellModel
 
@@ -56,6 +61,9 @@ class Stepper:
         self.h_s = h_s
         o = model.options
         self._step, self._consts = _build_step(model, h_s, o.gyro_kp, o.gyro_ki, o.gyro_kd, o.s_tr)
+        #: "c" when the whole step is compiled, else "python"
+        self.backend = "c" if hasattr(self._step, "derivative") else "python"
+        self._c_derivative = getattr(self._step, "derivative", None)
 
     def step(self, x: Sequence[float], cmd: Sequence[float], wind_ned: Sequence[float],
              out: list | None = None, k1: list | None = None) -> list[float]:
@@ -68,11 +76,16 @@ class Stepper:
                    out: list | None = None) -> list[float]:
         """Airframe derivative at ``x`` with the servos where the state has them (the loads in
         ``out`` -- e.g. the specific force for the IMU -- do not depend on the next command)."""
+        if self._c_derivative is not None:
+            return self._c_derivative(x, engine_cmd, wind_ned, out)
         d = _positions_now(x, self._consts)
         return self.model.airframe(x, d[0], d[1], d[2], d[3], engine_cmd, wind_ned, out)
 
 
-def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float, s_tr: float):
+def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float, s_tr: float,
+                compiled: bool = True):
+    """(step, servo consts). ``compiled=False`` keeps the Python step even over a compiled
+    airframe (the reference the compiled step is tested against)."""
     airframe = model.airframe
     chans = servo_channels(model.params, model.options, model.faults.actuators)
     consts = []
@@ -81,6 +94,9 @@ def _build_step(model: XCellModel, h: float, gkp: float, gki: float, gkd: float,
         phi_m, gam_m = _zoh(wn2, tzw, pole, ratio, lead_lag, 0.5 * h)
         consts.append((eff, bias, stuck, lo, hi, rate * h, phi_h, gam_h, phi_m[1], gam_m[1]))
     consts = tuple(consts)
+    c_step = build_c_step(airframe, consts, h, gkp, gki, gkd, s_tr) if compiled else None
+    if c_step is not None:
+        return c_step, consts
     gyro = (gkp != 0.0) or (gki != 0.0) or (gkd != 0.0)
     h2 = 0.5 * h
     h6 = h / 6.0

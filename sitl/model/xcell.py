@@ -12,6 +12,11 @@ Two entry points share one airframe:
   themselves (the thesis' linear model) and the servo states stay still. Used by trim,
   linearisation and tests.
 
+``backend`` picks the implementation of ``airframe``: ``"python"`` (the reference below),
+``"c"`` (the compiled transcription in :mod:`sitl.model.fast`; raises where it does not apply)
+or ``"auto"`` (compiled when available and applicable, else Python; ``XCELL_PURE_PYTHON=1``
+forces Python). Both give the same results (tests/test_model_fast.py).
+
 ``wind_ned`` is the air velocity over the ground (NED, m/s). ``out`` (a list of
 ``len(OUTPUT_NAMES)``) receives loads and diagnostics. An optional
 ``contact(x, sphi, cphi, stheta, ctheta, spsi, cpsi)`` callable adds external (ground) forces
@@ -32,6 +37,7 @@ from typing import Literal
 from .actuators import direct_positions, make_servo_bank
 from .empennage import make_fin, make_stabiliser
 from .engine import make_governor, make_rotor_speed
+from .fast import BackendUnavailableError, build_c_airframe, c_airframe_unavailable
 from .faults import NO_FAULTS, PhysicsFaults
 from .fuselage import make_fuselage
 from .main_rotor import make_flapping, make_main_rotor
@@ -56,10 +62,15 @@ N_AIRFRAME = SERVO0  # 17 states integrated by RK4
 _RHO0, _ISA_K, _ISA_EXP = 1.225, 0.0065 / 288.15, 9.80665 / (287.05287 * 0.0065) - 1.0
 
 Contact = Callable[..., tuple[float, float, float, float, float, float]]
+Backend = Literal["auto", "c", "python"]
 
 
 class XCellModel:
-    """One configured X-Cell: parameters, profile flags, physical faults, actuator mode."""
+    """One configured X-Cell: parameters, profile flags, physical faults, actuator mode.
+
+    ``backend`` (``"auto"``, ``"c"`` or ``"python"``): implementation of :attr:`airframe` (see
+    the module docstring); :attr:`backend` is the one in use (``"c"`` or ``"python"``).
+    """
 
     def __init__(
         self,
@@ -69,6 +80,7 @@ class XCellModel:
         actuators: Literal["servo", "direct"] = "servo",
         contact: Contact | None = None,
         origin_alt_m: float = 0.0,
+        backend: Backend = "auto",
     ) -> None:
         self.params = params
         self.options = options
@@ -79,13 +91,26 @@ class XCellModel:
         self.n_states = N_STATES
         self.mass_kg, self.inertia_kg_m2, self.cg_offset_m = faults.mass_properties(
             params.m, params.I_xx, params.I_yy, params.I_zz)
-        self.airframe = _build_airframe(params, options, faults, contact, origin_alt_m)
+        if backend not in ("auto", "c", "python"):
+            raise ValueError(f"backend must be 'auto', 'c' or 'python', not {backend!r}")
+        self.backend_requested = backend
+        airframe = None
+        if backend != "python":
+            airframe = build_c_airframe(params, options, faults, contact, origin_alt_m)
+            if airframe is None and backend == "c":
+                why = c_airframe_unavailable(params, options, faults, contact)
+                raise BackendUnavailableError(f"backend='c' is not available: {why}")
+        self.backend = "python" if airframe is None else "c"
+        if airframe is None:
+            airframe = _build_airframe(params, options, faults, contact, origin_alt_m)
+        self.airframe = airframe
         self.rhs = _build_rhs(self.airframe, params, options, faults, actuators)
 
     def rebuilt(self, **changes) -> XCellModel:
         """A new model with some constructor arguments changed (e.g. ``faults=...``)."""
         kw = dict(params=self.params, options=self.options, faults=self.faults,
-                  actuators=self.actuators, contact=self.contact, origin_alt_m=self.origin_alt_m)
+                  actuators=self.actuators, contact=self.contact, origin_alt_m=self.origin_alt_m,
+                  backend=self.backend_requested)
         kw.update(changes)
         return XCellModel(**kw)
 

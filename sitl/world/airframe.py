@@ -11,12 +11,18 @@ HIL controls (ARCHITECTURE §4) map to blade pitch linearly over the channel ran
 :class:`sitl.model.options.ActuatorLimits` (-1 -> low end, +1 -> high end); channel 4 is the
 governor setpoint as a fraction of Omega_nom (0 = engine off). While the autopilot reports
 disarmed, the engine is off whatever channel 4 says.
+
+Fuel (:mod:`sitl.world.fuel`, scenario ``[fuel]``): :attr:`SimulatedAirframe.fuel` is the tank;
+each :meth:`~SimulatedAirframe.advance` burns fuel at the shaft power Q_e * Omega of the loads
+:meth:`~SimulatedAirframe.sense` evaluated (no extra model evaluation). When the tank runs dry
+the engine delivers no power (engine power factor 0) and ``fuel_exhausted_t_s`` is set.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from operator import itemgetter
 
 from sitl.common.frames import dcm_ned_to_body
 from sitl.environment.dryden import DrydenIntensity, DrydenTurbulence
@@ -33,6 +39,7 @@ from sitl.scenario import (
     ActuatorStuck,
     CgShift,
     EnginePowerLoss,
+    FuelLeak,
     GpsLoss,
     GyroBiasJump,
     PayloadChange,
@@ -40,6 +47,7 @@ from sitl.scenario import (
     TailRotorLoss,
 )
 from sitl.sensors import SensorSuite, SensorSuiteConfig
+from sitl.world.fuel import FuelTank
 from sitl.world.ground import GroundContact
 
 STEP_US = 2500
@@ -50,9 +58,12 @@ DEFAULT_HOME = (42.3572, -71.0963, 5.0, 0.0)
 
 _O_FX, _O_FY, _O_FZ = (OUTPUT_NAMES.index(k) for k in ("f_x", "f_y", "f_z"))
 _O_LOADS = OUTPUT_NAMES.index("X")
+_O_QE = OUTPUT_NAMES.index("Q_e")
+#: truth-log extra columns: model outputs, then on_ground (0/1) and fuel_ml (ml in the tank)
 TRUTH_EXTRAS = ("T_mr", "Q_mr", "Q_e", "throttle", "lambda0", "K_lambda", "f_x", "f_y", "f_z",
-                "on_ground")
-_EXTRA_IDX = tuple(OUTPUT_NAMES.index("delta_t" if k == "throttle" else k) for k in TRUTH_EXTRAS[:-1])
+                "on_ground", "fuel_ml")
+_EXTRA_IDX = tuple(OUTPUT_NAMES.index("delta_t" if k == "throttle" else k) for k in TRUTH_EXTRAS[:-2])
+_extra_values = itemgetter(*_EXTRA_IDX)
 
 
 @dataclass(frozen=True)
@@ -81,6 +92,8 @@ class SimulatedAirframe:
         self.model = self._base
         self.stepper = Stepper(self.model)
         self.limits = options.limits.ranges()
+        #: per channel (mid-range, half-span) in rad: -1..1 maps onto lo..hi
+        self._channel_map = tuple((0.5 * (lo + hi), 0.5 * (hi - lo)) for lo, hi in self.limits)
         self.sensors = SensorSuite((home.lat_deg, home.lon_deg, home.alt_m),
                                    sensor_config or SensorSuiteConfig(), seed=seed)
         self.wind = self._make_turbulence(scenario, seed)
@@ -98,6 +111,17 @@ class SimulatedAirframe:
         self._thr_fault = (1.0, 0.0, math.nan)  # effectiveness, bias, stuck (command units)
         self.last_cmd = (0.0, 0.0, 0.0, 0.0, 0.0)
         self.last_events: list = []
+        # fuel truth (sitl.world.fuel): burnt at the engine's shaft power Q_e * Omega once per
+        # step in advance(); an empty tank stops the engine (engine power factor 0, as the
+        # engine_power fault). The fuel's mass is not subtracted from the vehicle's.
+        fc = scenario.fuel if scenario is not None else None
+        self.fuel = FuelTank() if fc is None else FuelTank(
+            fc.capacity_ml, fc.initial_ml, fc.bsfc_kg_per_kwh, fc.density_kg_per_l)
+        self._fuel_power_factor = 1.0
+        #: sim time (s) the tank ran dry; None while fuel is left
+        self.fuel_exhausted_t_s: float | None = None
+        if self.fuel.exhausted:
+            self._fuel_ran_dry()
 
     # --- set-up -------------------------------------------------------------------------
     @staticmethod
@@ -129,23 +153,21 @@ class SimulatedAirframe:
         state (reused by :meth:`advance`)."""
         x = self.x
         t = self.time_s
-        self._apply_due_faults(t)
-        dcm = dcm_ned_to_body(x[3], x[4], x[5])
-        agl = max(-x[ZD], 0.5)
-        airspeed = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+        if self.faults is not None:
+            self._apply_due_faults(t)
         wn, we, wd = self.scenario.wind_ned_m_s(t) if self.scenario is not None else (0.0, 0.0, 0.0)
         if self.wind.turbulence is not None:
+            dcm = dcm_ned_to_body(x[3], x[4], x[5])
+            agl = max(-x[ZD], 0.5)
+            airspeed = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
             tn, te, td = self.wind.sample(t, dcm, airspeed, agl).ned
             wn, we, wd = wn + tn, we + te, wd + td
         self._wind_ned = (wn, we, wd)
         self._k1_engine = self._engine_cmd
-        self._k1 = self.stepper.derivative(x, self._engine_cmd, self._wind_ned, self._out)
+        k1 = self._k1 = self.stepper.derivative(x, self._engine_cmd, self._wind_ned, self._out)
         o = self._out
-        # NED velocity for the GPS
-        r = dcm
-        vn = r[0][0] * x[0] + r[1][0] * x[1] + r[2][0] * x[2]
-        ve = r[0][1] * x[0] + r[1][1] * x[1] + r[2][1] * x[2]
-        vd = r[0][2] * x[0] + r[1][2] * x[1] + r[2][2] * x[2]
+        # NED velocity for the GPS: the navigation equations' rates (x_n, y_e, z_d dots)
+        vn, ve, vd = k1[9], k1[10], k1[11]
         imu = self.sensors.imu_sample(t, x[6], x[7], x[8], o[_O_FX], o[_O_FY], o[_O_FZ],
                                       x[3], x[4], x[5], x[9], x[10], x[11], vn, ve, vd, x[OMEGA])
         gps = self.sensors.gps_sample(t) if self.sensors.gps_due(t) else None
@@ -157,19 +179,23 @@ class SimulatedAirframe:
         cmd = self.command_from_controls(controls, armed)
         self.last_cmd = cmd
         k1 = self._k1 if self._k1_engine == cmd[4] else None
+        power_w = self._out[_O_QE] * self.x[OMEGA]  # engine shaft power at t_k (from sense)
         self.x = self.stepper.step(self.x, cmd, self._wind_ned, None, k1)
         self._k1 = None
         self.step_count += 1
         self._engine_cmd = cmd[4]
         self.ground.update(self.x, self.time_s)
+        if self.fuel.step(power_w, STEP_S):
+            self._fuel_ran_dry()
 
     def command_from_controls(self, controls, armed: bool) -> tuple[float, ...]:
         """Servo commands (rad) and engine command from HIL controls."""
-        out = []
-        for c, (lo, hi) in zip(controls[:4], self.limits):
-            c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
-            out.append(lo + 0.5 * (c + 1.0) * (hi - lo))
-        thr = controls[4]
+        (m0, k0), (m1, k1), (m2, k2), (m3, k3) = self._channel_map
+        c0, c1, c2, c3, thr = controls[0], controls[1], controls[2], controls[3], controls[4]
+        out = [m0 + k0 * (-1.0 if c0 < -1.0 else (1.0 if c0 > 1.0 else c0)),
+               m1 + k1 * (-1.0 if c1 < -1.0 else (1.0 if c1 > 1.0 else c1)),
+               m2 + k2 * (-1.0 if c2 < -1.0 else (1.0 if c2 > 1.0 else c2)),
+               m3 + k3 * (-1.0 if c3 < -1.0 else (1.0 if c3 > 1.0 else c3))]
         eff, bias, stuck = self._thr_fault
         thr = stuck if stuck == stuck else eff * thr + bias
         thr = 0.0 if thr < 0.0 else (1.0 if thr > 1.0 else thr)
@@ -202,8 +228,9 @@ class SimulatedAirframe:
         return tuple(self._out[_O_LOADS:_O_LOADS + 6])
 
     def extras(self) -> tuple[float, ...]:
-        o = self._out
-        return tuple(o[i] for i in _EXTRA_IDX) + (1.0 if self.ground.on_ground else 0.0,)
+        """The TRUTH_EXTRAS values (fuel_ml: what the tank holds after the step's burn)."""
+        return _extra_values(self._out) + (1.0 if self.ground.on_ground else 0.0,
+                                           self.fuel.remaining_ml)
 
     def faults_mask(self) -> int:
         return self.faults.active_mask() if self.faults is not None else 0
@@ -236,6 +263,7 @@ class SimulatedAirframe:
         cg = [0.0, 0.0, 0.0]
         gps_ok = True
         gyro_bias = [0.0, 0.0, 0.0]
+        leak_ml_s = 0.0
         for f in active:
             ch = getattr(f, "channel", None)
             if isinstance(f, ActuatorLoss):
@@ -271,10 +299,25 @@ class SimulatedAirframe:
                 gps_ok = False
             elif isinstance(f, GyroBiasJump):
                 gyro_bias = [a + b for a, b in zip(gyro_bias, f.bias_rad_s)]
+            elif isinstance(f, FuelLeak):
+                leak_ml_s += f.rate_ml_s
         self._thr_fault = tuple(thr)
+        self.fuel.leak_ml_s = leak_ml_s
+        power *= self._fuel_power_factor  # 0 once the tank is dry
         pf = PhysicsFaults(tuple(acts), power, tail, payload_kg, payload_pos, tuple(cg))
         if pf != self.model.faults:
             self.model = self._base.rebuilt(faults=pf)
             self.stepper = Stepper(self.model)
         self.sensors.set_gps_available(gps_ok)
         self.sensors.imu.set_gyro_fault_bias(*gyro_bias)
+
+    # --- fuel ---------------------------------------------------------------------------------
+    def _fuel_ran_dry(self) -> None:
+        """The tank is empty: the engine delivers no power from now on (like an engine_power
+        fault with factor 0, on top of any active faults; rebuilt once)."""
+        self.fuel_exhausted_t_s = self.time_s
+        self._fuel_power_factor = 0.0
+        pf = replace(self.model.faults, engine_power_factor=0.0)
+        if pf != self.model.faults:
+            self.model = self._base.rebuilt(faults=pf)
+            self.stepper = Stepper(self.model)

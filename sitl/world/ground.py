@@ -129,7 +129,30 @@ class GroundContact:
                 mz += rx * by - ry * bx
             return fx, fy, fz, mx, my, mz
 
+        # what sitl.model.fast needs to build this force in C: the constants it was built with
+        # and the live anchors list (a plain closure: no reference cycle through self)
+        spec = self.contact_spec()
+        force.contact_spec = lambda: dict(spec)
         return force
+
+    def contact_spec(self) -> dict:
+        """What a compiled copy of :attr:`force` needs: the foot points (m, body axes from the
+        c.g.), the per-foot constants (N/m, N s/m, -), the ground plane ``ground_d_m`` (m, NED
+        down), ``reach_m`` (m) and the live ``anchors`` list itself (each None or (north_m,
+        east_m)) -- :meth:`update` mutates that list in place, so a holder of it reads the
+        anchors current at every call."""
+        geo = self.geometry
+        return {
+            "points_body_m": geo.points_body_m,
+            "k_n_per_point": geo.k_n_per_point,
+            "c_n_per_point": geo.c_n_per_point,
+            "k_t_per_point": geo.k_t_per_point,
+            "c_t_per_point": geo.c_t_per_point,
+            "mu": geo.mu,
+            "ground_d_m": self.ground_d_m,
+            "reach_m": self.reach_m,
+            "anchors": self._anchors,
+        }
 
     def update(self, x, t_s: float) -> None:
         """After a physics step at state ``x``: move sliding anchors, note events."""

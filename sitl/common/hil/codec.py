@@ -16,10 +16,14 @@ with component **200** (``MAV_COMP_ID_IMU``): it plays the vehicle's own sensor 
 frames belong to that vehicle (a distinct system id would look like a second vehicle if a frame
 were ever forwarded to a ground station). See :func:`sitl_identity` / :func:`autopilot_identity`.
 
-Encoding (SITL side: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION; autopilot side:
-HIL_ACTUATOR_CONTROLS, HEARTBEAT) uses pymavlink's own ``*_encode(...).pack(mav)``: it costs
-about 5 us per HIL_SENSOR frame (``python -m sitl.common.hil.bench``), well under the budget, so there
-is no second encoder to keep in step with pymavlink. :class:`HilEncoder` owns the sequence
+Encoding (SITL side: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION and the fuel-flow sensor's
+BATTERY_STATUS (:meth:`HilEncoder.fuel_flow`, ArduPilot's fuel-flow battery-monitor
+convention 1 mAh = 1 ml, 1 A = 1 L/h); autopilot side:
+HIL_ACTUATOR_CONTROLS) packs each payload with one precompiled ``struct`` in the wire order of
+pymavlink's message class (format, id and CRC_EXTRA are taken from the dialect, not retyped) and
+frames it here: about 2 us per HIL_SENSOR frame against ~10-20 us for pymavlink's
+``*_encode(...).pack(mav)``, which matters at 400 Hz x 2 directions in lockstep; the frames are
+tested byte-identical to pymavlink's. HEARTBEAT uses pymavlink. :class:`HilEncoder` owns the sequence
 number (one counter per identity, +1 per frame, wrapping at 256, first frame 0) and converts
 SI units to the message's integer units with saturation at the field's type range; a NaN in an
 integer field raises ``ValueError`` naming the field (float fields carry NaN as is).
@@ -59,6 +63,7 @@ autopilot may import it.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
@@ -111,6 +116,9 @@ MSG_ID_HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 MSG_ID_HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 MSG_ID_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
 MSG_ID_HIL_STATE_QUATERNION = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+MSG_ID_BATTERY_STATUS = mavlink.MAVLINK_MSG_ID_BATTERY_STATUS
+
+_UNKNOWN_VOLTAGES = (65535,) * 10  # BATTERY_STATUS.voltages: no cells
 
 
 def system_id_for_instance(instance: int) -> int:
@@ -162,6 +170,38 @@ def crc16_mcrf4xx(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> in
 
 # --- encoding -----------------------------------------------------------------------------------
 
+class _WireFormat:
+    """One message's MAVLink 2 framing: payload struct (wire order), id, CRC_EXTRA.
+
+    ``frame(seq, sysid, compid, *wire_values)`` builds the complete frame: the payload packed
+    in wire order, trailing zero bytes truncated (MAVLink 2, at least one byte kept), the
+    10-byte header (no incompat/compat flags, no signature) and the CRC-16/MCRF4XX over
+    header (without the magic), payload and CRC_EXTRA. Byte-identical to pymavlink's
+    ``pack`` (tests/test_hil_codec.py) at a fraction of its cost: one ``struct`` call, one
+    CRC call, no message object."""
+
+    __slots__ = ("_pack", "_tail", "_id")
+
+    def __init__(self, cls: type) -> None:
+        self._pack = struct.Struct(cls.unpacker.format).pack
+        self._tail = bytes((cls.crc_extra,))
+        self._id = cls.id
+
+    def frame(self, seq: int, sysid: int, compid: int, *values) -> bytes:
+        payload = self._pack(*values).rstrip(b"\0") or b"\0"
+        mid = self._id
+        head = bytes((len(payload), 0, 0, seq, sysid, compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16))
+        body = head + payload
+        crc = crc16_mcrf4xx(body + self._tail)
+        return b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
+
+
+_WF_HIL_SENSOR = _WireFormat(mavlink.MAVLink_hil_sensor_message)
+_WF_HIL_GPS = _WireFormat(mavlink.MAVLink_hil_gps_message)
+_WF_HIL_STATE_QUATERNION = _WireFormat(mavlink.MAVLink_hil_state_quaternion_message)
+_WF_HIL_ACTUATOR_CONTROLS = _WireFormat(mavlink.MAVLink_hil_actuator_controls_message)
+_ZERO_CONTROLS = (0.0,) * N_CONTROLS
+
 def _sat_int(value: float, lo: int, hi: int, field: str) -> int:
     """Nearest integer to ``value``, saturated to [lo, hi]; NaN raises ValueError."""
     if value >= hi:
@@ -178,7 +218,8 @@ class HilEncoder:
 
     Every method returns the complete MAVLink 2 frame (bytes) and advances the sequence number.
     Frames may be concatenated into one UDP datagram. The SITL uses :meth:`hil_sensor`,
-    :meth:`hil_gps` and :meth:`hil_state_quaternion`; the autopilot (and tests, and minimal
+    :meth:`hil_gps`, :meth:`hil_state_quaternion` and :meth:`fuel_flow`; the autopilot (and
+    tests, and minimal
     lockstep clients) use :meth:`hil_actuator_controls` and :meth:`heartbeat`.
     """
 
@@ -216,13 +257,13 @@ class HilEncoder:
         static and differential pressure in hPa; pressure altitude in m; temperature in degC.
         ``fields_updated`` says which groups are new (HIL_SENSOR_IMU | HIL_SENSOR_MAG | ...)."""
         mav = self._mav
-        frame = mav.hil_sensor_encode(
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        return _WF_HIL_SENSOR.frame(
+            seq, self.system_id, self.component_id,
             time_usec, xacc_m_s2, yacc_m_s2, zacc_m_s2, xgyro_rad_s, ygyro_rad_s, zgyro_rad_s,
             xmag_gauss, ymag_gauss, zmag_gauss, abs_pressure_hpa, diff_pressure_hpa,
-            pressure_alt_m, temperature_degc, fields_updated, sensor_id,
-        ).pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
-        return frame
+            pressure_alt_m, temperature_degc, fields_updated, sensor_id)
 
     def hil_gps(
         self,
@@ -253,8 +294,9 @@ class HilEncoder:
         eph = 65535 if hdop != hdop else _sat_int(hdop * 100.0, 0, 65534, "eph")
         epv = 65535 if vdop != vdop else _sat_int(vdop * 100.0, 0, 65534, "epv")
         mav = self._mav
-        frame = mav.hil_gps_encode(
-            time_usec, fix_type,
+        seq = mav.seq
+        frame = _WF_HIL_GPS.frame(
+            seq, self.system_id, self.component_id, time_usec,
             _sat_int(lat_deg * 1e7, -900_000_000, 900_000_000, "lat"),
             _sat_int(lon_deg * 1e7, -1_800_000_000, 1_800_000_000, "lon"),
             _sat_int(alt_msl_m * 1000.0, -2**31, 2**31 - 1, "alt"),
@@ -263,9 +305,8 @@ class HilEncoder:
             _sat_int(vn_m_s * 100.0, -32768, 32767, "vn"),
             _sat_int(ve_m_s * 100.0, -32768, 32767, "ve"),
             _sat_int(vd_m_s * 100.0, -32768, 32767, "vd"),
-            cog, satellites_visible, gps_id, yaw,
-        ).pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+            cog, fix_type, satellites_visible, gps_id, yaw)
+        mav.seq = (seq + 1) & 0xFF
         return frame
 
     def hil_state_quaternion(
@@ -284,8 +325,10 @@ class HilEncoder:
         (sent in mG, 1 mG = 9.80665e-3 m/s^2)."""
         k = 1000.0 / G0_M_S2
         mav = self._mav
-        frame = mav.hil_state_quaternion_encode(
-            time_usec, (q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]),
+        seq = mav.seq
+        frame = _WF_HIL_STATE_QUATERNION.frame(
+            seq, self.system_id, self.component_id,
+            time_usec, q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3],
             rollspeed_rad_s, pitchspeed_rad_s, yawspeed_rad_s,
             _sat_int(lat_deg * 1e7, -900_000_000, 900_000_000, "lat"),
             _sat_int(lon_deg * 1e7, -1_800_000_000, 1_800_000_000, "lon"),
@@ -297,7 +340,23 @@ class HilEncoder:
             _sat_int(true_airspeed_m_s * 100.0, 0, 65535, "true_airspeed"),
             _sat_int(xacc_m_s2 * k, -32768, 32767, "xacc"),
             _sat_int(yacc_m_s2 * k, -32768, 32767, "yacc"),
-            _sat_int(zacc_m_s2 * k, -32768, 32767, "zacc"),
+            _sat_int(zacc_m_s2 * k, -32768, 32767, "zacc"))
+        mav.seq = (seq + 1) & 0xFF
+        return frame
+
+    def fuel_flow(self, consumed_ml: float, flow_ml_h: float, battery_id: int = 0) -> bytes:
+        """BATTERY_STATUS as a fuel-flow sensor (ArduPilot's fuel-flow battery-monitor
+        convention: 1 mAh = 1 ml, 1 A = 1 L/h). ``consumed_ml``: fuel counted through the feed
+        line since start (sent as current_consumed, whole ml); ``flow_ml_h``: the flow now
+        (sent as current_battery in cA = 10 ml/h). Function PROPULSION, type UNKNOWN,
+        temperature and cell voltages 'unknown' (INT16_MAX / UINT16_MAX), energy_consumed -1
+        and battery_remaining -1: a flow sensor does not know the tank."""
+        mav = self._mav
+        frame = mav.battery_status_encode(
+            battery_id, mavlink.MAV_BATTERY_FUNCTION_PROPULSION, mavlink.MAV_BATTERY_TYPE_UNKNOWN,
+            32767, _UNKNOWN_VOLTAGES,
+            _sat_int(flow_ml_h * 0.1, 0, 32767, "current_battery"),
+            _sat_int(consumed_ml, 0, 2**31 - 1, "current_consumed"), -1, -1,
         ).pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         return frame
@@ -316,13 +375,13 @@ class HilEncoder:
         n = len(controls)
         if n > N_CONTROLS:
             raise ValueError(f"{n} controls, at most {N_CONTROLS}")
-        ctl = list(controls) + [0.0] * (N_CONTROLS - n)
         mode = (MODE_FLAG_ARMED if armed else 0) | (extra_mode_flags & 0xFF & ~MODE_FLAG_ARMED)
         mav = self._mav
-        frame = mav.hil_actuator_controls_encode(
-            time_usec, ctl, mode, FLAG_LOCKSTEP if lockstep else 0
-        ).pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+        seq = mav.seq
+        frame = _WF_HIL_ACTUATOR_CONTROLS.frame(
+            seq, self.system_id, self.component_id, time_usec, FLAG_LOCKSTEP if lockstep else 0,
+            *controls, *_ZERO_CONTROLS[n:], mode)
+        mav.seq = (seq + 1) & 0xFF
         return frame
 
     def heartbeat(
@@ -451,6 +510,18 @@ class HilStateQuaternion(NamedTuple):
     component_id: int
 
 
+class HilFuelFlow(NamedTuple):
+    """A decoded fuel-flow BATTERY_STATUS (see :meth:`HilEncoder.fuel_flow`): fuel counted
+    since start (ml) and the flow now (ml/h; NaN when the sender says 'not measured', -1).
+    BATTERY_STATUS carries no time stamp: there is no stale rule for it."""
+
+    consumed_ml: float
+    flow_ml_h: float
+    battery_id: int
+    system_id: int
+    component_id: int
+
+
 # --- datagram scanning ----------------------------------------------------------------------------
 
 @dataclass(slots=True)
@@ -483,6 +554,7 @@ _HAC = mavlink.MAVLink_hil_actuator_controls_message.unpacker
 _HS = mavlink.MAVLink_hil_sensor_message.unpacker
 _HG = mavlink.MAVLink_hil_gps_message.unpacker
 _HSQ = mavlink.MAVLink_hil_state_quaternion_message.unpacker
+_BS = mavlink.MAVLink_battery_status_message.unpacker
 
 # the field orders the unpacking below relies on (guard against a dialect change)
 assert mavlink.MAVLink_hil_actuator_controls_message.ordered_fieldnames == [
@@ -498,6 +570,9 @@ assert mavlink.MAVLink_hil_gps_message.ordered_fieldnames == [
 assert mavlink.MAVLink_hil_state_quaternion_message.ordered_fieldnames == [
     "time_usec", "attitude_quaternion", "rollspeed", "pitchspeed", "yawspeed", "lat", "lon",
     "alt", "vx", "vy", "vz", "ind_airspeed", "true_airspeed", "xacc", "yacc", "zacc"]
+assert mavlink.MAVLink_battery_status_message.ordered_fieldnames[:6] == [
+    "current_consumed", "energy_consumed", "temperature", "voltages", "current_battery", "id"]
+assert _BS.size == 54  # with the MAVLink 2 extensions
 
 
 class _DatagramReceiver:
@@ -524,10 +599,19 @@ class _DatagramReceiver:
             return []
         out: list = []
         n = len(data)
-        pos = 0
-        in_error = False  # inside a run of rejected bytes (counted once)
         crc_extras = _CRC_EXTRA
         crc = crc16_mcrf4xx
+        # the common datagram: exactly one unsigned MAVLink 2 frame (what both sides send);
+        # anything else, or a failed check, takes the general scan below
+        if n >= 12 and data[0] == _STX_V2 and not data[2] and n == 12 + data[1]:
+            msgid = data[7] | (data[8] << 8) | (data[9] << 16)
+            extra = crc_extras.get(msgid)
+            if extra is not None and crc(bytes((extra,)), crc(data[1:n - 2])) == data[n - 2] | (data[n - 1] << 8):
+                stats.frames += 1
+                self._dispatch(msgid, data[5], data[6], data[10:n - 2], out)
+                return out
+        pos = 0
+        in_error = False  # inside a run of rejected bytes (counted once)
         while pos < n:
             stx = data[pos]
             if stx != _STX_V2 and stx != _STX_V1:
@@ -689,10 +773,13 @@ class HilReceiver(_DatagramReceiver):
 
 
 class SensorReceiver(_DatagramReceiver):
-    """Autopilot side of the HIL link: accepts HIL_SENSOR, HIL_GPS and HIL_STATE_QUATERNION.
+    """Autopilot side of the HIL link: accepts HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION and
+    the fuel-flow BATTERY_STATUS (:class:`HilFuelFlow`).
 
-    Each type must be strictly newer (time_usec) than the last accepted one of the same type,
-    else it is counted ``stale``; a HIL_SENSOR with a non-finite IMU value is ``invalid``.
+    Each stamped type must be strictly newer (time_usec) than the last accepted one of the
+    same type, else it is counted ``stale``; a HIL_SENSOR with a non-finite IMU value is
+    ``invalid``, and so is a BATTERY_STATUS with current_consumed < 0 or current_battery < -1
+    (BATTERY_STATUS has no stamp, so no stale rule).
     ``system_id`` / ``component_id`` filter the sender (use the SITL's identity). HEARTBEATs
     are noted as for :class:`HilReceiver`; other types are ``foreign``.
     """
@@ -758,6 +845,18 @@ class SensorReceiver(_DatagramReceiver):
                 v[0], v[1:5], v[5], v[6], v[7], v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3,
                 v[11] * 0.01, v[12] * 0.01, v[13] * 0.01, v[14] * 0.01, v[15] * 0.01,
                 v[16] * k, v[17] * k, v[18] * k, sysid, compid))
+        elif msgid == MSG_ID_BATTERY_STATUS:
+            if not self._system_ok(sysid, compid):
+                return
+            if len(payload) < 54:
+                payload = payload + bytes(54 - len(payload))
+            v = _BS.unpack_from(payload)
+            consumed, current = v[0], v[13]
+            if consumed < 0 or current < -1:  # -1 consumed: 'not provided', no use to a gauge
+                stats.invalid += 1
+                return
+            out.append(HilFuelFlow(float(consumed), math.nan if current == -1 else current * 10.0,
+                                   v[14], sysid, compid))
         elif msgid == MSG_ID_HEARTBEAT:
             if self._system_ok(sysid, compid):
                 self._heartbeat(sysid, compid, payload)
@@ -773,7 +872,7 @@ __all__ = [
     "FLAG_LOCKSTEP", "GPS_FIX_2D", "GPS_FIX_3D", "GPS_FIX_NONE", "HIL_BASE_PORT",
     "HIL_SENSOR_ALL", "HIL_SENSOR_BARO", "HIL_SENSOR_DIFF_PRESSURE", "HIL_SENSOR_IMU",
     "HIL_SENSOR_MAG", "HIL_SENSOR_RESET", "MODE_FLAG_ARMED", "N_CONTROLS", "SITL_COMPONENT_ID",
-    "ActuatorControls", "Heartbeat", "HilEncoder", "HilGpsFix", "HilReceiver",
+    "ActuatorControls", "Heartbeat", "HilEncoder", "HilFuelFlow", "HilGpsFix", "HilReceiver",
     "HilSensorSample", "HilStateQuaternion", "LinkStats", "SensorReceiver",
     "autopilot_encoder", "autopilot_identity", "crc16_mcrf4xx", "hil_port_for_instance",
     "sitl_encoder", "sitl_identity", "system_id_for_instance",
