@@ -12,8 +12,8 @@ Measures in one run:
   airborne fraction is reported from the truth log). Real-time factor = sim s / wall s between
   the client's first and last HIL_SENSOR; each profile runs ``--repeats`` times (3) and the
   median run is reported with the spread (this machine's figures vary by +-15 % run to run).
-  The echo client answers like the project's autopilot does: it polls its socket for up to
-  0.3 ms for the next sample before blocking in select;
+  The echo client answers like the project's autopilot does: while samples come faster than
+  real time it polls its socket for up to 0.3 ms for the next one before blocking in select;
 * **pacing lateness** at ``--speedup 1`` with 1, 4 and 8 instances running together, each with
   its own echo client in its own process, over ``--pacing-seconds`` of sim time: p50/p99/max
   from each SITL's final JSON summary (the SITL measures how late each step's frames leave
@@ -40,6 +40,7 @@ import os
 import select
 import shutil
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -49,8 +50,14 @@ from pathlib import Path
 
 from benchlib import loadavg as _loadavg
 from benchlib import machine_info
+from pymavlink.dialects.v20 import ardupilotmega as _mavlink
+
+from sitl.common.hil.codec import crc16_mcrf4xx
 
 REQ_LOCKSTEP_RTF = 20.0
+_U64 = struct.Struct("<Q")
+_HIL_SENSOR_ID = _mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+_HIL_SENSOR_EXTRA = bytes((_mavlink.MAVLink_hil_sensor_message.crc_extra,))
 REQ_PACING_P99_MS = 2.0
 REQ_PACING_INSTANCES = 4
 STEP_US = 2500  # 400 Hz (ARCHITECTURE §3)
@@ -90,13 +97,26 @@ def flight_controls(n_steps: int) -> list[tuple[tuple[float, ...], bool]]:
 
 # ----------------------------------------------------------------------------- echo client
 
+def sample_times(data: bytes) -> tuple[int | None]:
+    """(time_usec,) of a datagram that is exactly one CRC-valid MAVLink 2 HIL_SENSOR frame, else
+    (None,): all an echo client needs (the SITL sends one frame per datagram; its GPS, truth and
+    fuel frames are ignored here)."""
+    n = len(data)
+    if n < 20 or data[0] != 0xFD or n != 12 + data[1] or data[2] or \
+            (data[7] | data[8] << 8 | data[9] << 16) != _HIL_SENSOR_ID:
+        return (None,)
+    if crc16_mcrf4xx(_HIL_SENSOR_EXTRA, crc16_mcrf4xx(data[1:n - 2])) != data[n - 2] | data[n - 1] << 8:
+        return (None,)
+    return (_U64.unpack_from(data, 10)[0],)
+
+
 def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=None, go=None,
                 timeout_s: float = 120.0) -> dict:
     """Answer HIL_SENSOR k = 0 .. n_steps-1 with pre-encoded controls; returns the wall time
     between the first and the last sample and counts. It says HEARTBEAT every 10 ms until the
     first sample arrives. For process use: ``ready`` (queue) gets the instance once the frames
     are encoded, then the client waits for ``go`` (event); ``result`` (queue) gets the result."""
-    from sitl.common.hil.codec import HilSensorSample, SensorReceiver, autopilot_encoder
+    from sitl.common.hil.codec import autopilot_encoder
 
     enc = autopilot_encoder(instance)
     stream = flight_controls(n_steps) if profile == "flight" else parked_controls(n_steps)
@@ -104,8 +124,7 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
     addr = ("127.0.0.1", 4560 + instance)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    rx = SensorReceiver()
-    feed, recv, send, sample_type = rx.feed, sock.recv, sock.sendto, HilSensorSample
+    feed, recv, send = sample_times, sock.recv, sock.sendto
     hello = enc.heartbeat()
     if ready is not None:
         ready.put(instance)
@@ -120,10 +139,12 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
     spin_s = 0.0003  # like the autopilot: poll briefly for the next sample before blocking
     clock = time.perf_counter
     wait = select.select
+    fast = False
+    t_rx = -1.0
     try:
         while last < n_steps - 1:
             data = None
-            if t_first is not None:
+            if fast:
                 spin_end = clock() + spin_s
                 while clock() < spin_end:
                     try:
@@ -141,9 +162,12 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
                     data = recv(65536)
                 except BlockingIOError:
                     continue
-            for m in feed(data):
-                if type(m) is sample_type:
-                    k = m.time_usec // STEP_US
+            now = clock()
+            fast = now - t_rx < 0.001  # samples come faster than real time: poll for the next
+            t_rx = now
+            for t_us in feed(data):
+                if t_us is not None:
+                    k = t_us // STEP_US
                     if t_first is None:
                         t_first = clock()
                     send(frames[k], addr)

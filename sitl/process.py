@@ -322,11 +322,12 @@ class SitlProcess:
         if self.truth is not None:
             self.truth.write(*rec)
         events = af.ground.events
-        for e in events[self._seen_events:]:
-            self.log(f"ground: {e.kind} at {e.t_s:.2f} s"
-                     + (f", vertical speed {e.vertical_speed_m_s:.2f} m/s"
-                        if e.kind in ("touchdown", "hard_landing") else ""))
-        self._seen_events = len(events)
+        if len(events) != self._seen_events:
+            for e in events[self._seen_events:]:
+                self.log(f"ground: {e.kind} at {e.t_s:.2f} s"
+                         + (f", vertical speed {e.vertical_speed_m_s:.2f} m/s"
+                            if e.kind in ("touchdown", "hard_landing") else ""))
+            self._seen_events = len(events)
         if af.fuel_exhausted_t_s is not None and not self._fuel_reported:
             self._fuel_reported = True
             self.log(f"fuel: exhausted at {af.fuel_exhausted_t_s:.2f} s, engine stopped "

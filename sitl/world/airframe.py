@@ -64,6 +64,7 @@ TRUTH_EXTRAS = ("T_mr", "Q_mr", "Q_e", "throttle", "lambda0", "K_lambda", "f_x",
                 "on_ground", "fuel_ml")
 _EXTRA_IDX = tuple(OUTPUT_NAMES.index("delta_t" if k == "throttle" else k) for k in TRUTH_EXTRAS[:-2])
 _extra_values = itemgetter(*_EXTRA_IDX)
+_CLEAN_ACTUATORS = (ActuatorFault(),) * 4
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,8 @@ class SimulatedAirframe:
         the engine command of the last step -- what the servos were driven with."""
         c = self.last_cmd
         acts = self.model.faults.actuators
+        if acts == _CLEAN_ACTUATORS:  # no actuator fault: what was commanded
+            return c
         out = []
         for ch in range(4):
             f = acts[ch]
