@@ -182,7 +182,10 @@ FAULTS = {
 @pytest.mark.parametrize("name", sorted(FAULTS))
 def test_compiled_airframe_matches_python_with_physics_faults(name):
     mc, mp = _pair(faults=FAULTS[name])
-    _compare(mc, mp, _cases(seed=100 + sorted(FAULTS).index(name), n_per_kind=8), name)
+    assert (mc.backend, mp.backend) == ("c", "python")
+    cases = list(_cases(seed=100 + sorted(FAULTS).index(name), n_per_kind=8))
+    assert cases
+    _compare(mc, mp, cases, name)
 
 
 # ----------------------------------------------------------------------------- ground contact
@@ -290,7 +293,15 @@ def test_compiled_contact_is_off_above_the_ground_and_for_lifting_feet():
         x = [0.0] * N_AIRFRAME
         x[ZD], x[2], x[OMEGA] = z_rest + dz, w, 100.0
         cases.append((x, 0.0, 0.0, 0.05, 0.0, 1.0, (0.0, 0.0, 0.0)))
+    assert (mc.backend, mp.backend) == ("c", "python")
     _compare(mc, mp, cases, "liftoff")
+    # the first case is 1 m up: the loads are those of the model without any contact
+    x, *u, wind = cases[0]
+    with_contact, free = [0.0] * N_OUTPUTS, [0.0] * N_OUTPUTS
+    mc.airframe(x, *u, wind, with_contact)
+    XCellModel(backend="c").airframe(x, *u, wind, free)
+    i = OUTPUT_NAMES.index("X")
+    _assert_close(with_contact[i:i + 6], free[i:i + 6], "no contact 1 m up")
 
 
 # ----------------------------------------------------------------------------- stepping
