@@ -24,7 +24,7 @@ import math
 import struct
 
 from autopilot.mavlink.params import standard_registry
-from tests.vehicle_harness import MAV, Vehicle, home_frame
+from tests.vehicle_harness import MAV, Vehicle, home_frame, upload_items
 
 INSTANCE_RESTART, INSTANCE_REBOOT, INSTANCE_CORRUPT = 131, 132, 133
 MISSION, FENCE, RALLY = MAV.MAV_MISSION_TYPE_MISSION, MAV.MAV_MISSION_TYPE_FENCE, MAV.MAV_MISSION_TYPE_RALLY
@@ -75,20 +75,6 @@ def all_params(v: Vehicle) -> dict[str, tuple[float, int, int]]:
         v.wait_until(collect, 3.0, "missing parameters")
     assert set(count) == {len(got)}
     return {m.param_id: (m.param_value, m.param_type, i) for i, m in got.items()}
-
-
-def upload(v: Vehicle, mission_type: int, items: list[tuple]) -> int:
-    """MISSION_COUNT, answer every request with MISSION_ITEM_INT; the MISSION_ACK result."""
-    m = v.m
-    m.mav.mission_count_send(m.target_system, 1, len(items), mission_type)
-    while True:
-        msg = v.wait_until(lambda x: x.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
-                           and x.mission_type == mission_type, 5.0, "mission request")
-        if msg.get_type() == "MISSION_ACK":
-            return msg.type
-        frame, cmd, p1, p2, p3, p4, x, y, z = items[msg.seq]
-        m.mav.mission_item_int_send(m.target_system, 1, msg.seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z,
-                                    mission_type)
 
 
 def download(v: Vehicle, mission_type: int) -> list[tuple]:
@@ -170,7 +156,7 @@ def test_parameters_and_plan_survive_sigterm_and_restart(tmp_path):
         assert (pf.param_value, pf.param_type) == (FLOAT_VALUE, MAV.MAV_PARAM_TYPE_REAL32)
         assert (pi.param_value, pi.param_type) == (INT_VALUE, MAV.MAV_PARAM_TYPE_INT32)
         for t, items in plan().items():
-            assert upload(v, t, items) == MAV.MAV_MISSION_ACCEPTED, t
+            assert upload_items(v, t, items) == MAV.MAV_MISSION_ACCEPTED, t
         before = snapshot(v)
         v.stop()
         assert v.proc.returncode == 0, v.errors()
@@ -204,7 +190,7 @@ def test_reboot_command_restarts_software_keeps_values_refused_when_armed(tmp_pa
         v.wait_sim(2.0)
         set_param(v, FLOAT_PARAM, FLOAT_VALUE)
         set_param(v, INT_PARAM, INT_VALUE)
-        assert upload(v, MISSION, plan()[MISSION]) == MAV.MAV_MISSION_ACCEPTED
+        assert upload_items(v, MISSION, plan()[MISSION]) == MAV.MAV_MISSION_ACCEPTED
         v.wait_until(ahrs(True), 30, "AHRS healthy")
         assert v.set_mode("LOITER") == 0
         v.wait_until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == 5, 3.0, "LOITER")

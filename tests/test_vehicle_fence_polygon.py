@@ -13,7 +13,7 @@ zone and a switch to RTL; the helicopter stops within twice its stopping distanc
 from __future__ import annotations
 
 from sitl.common.geodesy import LocalFrame
-from tests.vehicle_harness import MAV, Vehicle
+from tests.vehicle_harness import MAV, Vehicle, upload_items
 
 INSTANCE = 170
 RTL, GUIDED = 6, 4
@@ -30,21 +30,6 @@ def set_param(v: Vehicle, name: str, value: float) -> float:
     return echo.param_value
 
 
-def upload_fence(v: Vehicle, items: list[tuple[float, int, int]]) -> int:
-    """(param1, lat_e7, lon_e7) polygon vertices as MISSION_ITEM_INT; the MISSION_ACK type."""
-    m = v.m
-    m.mav.mission_count_send(m.target_system, 1, len(items), FENCE)
-    while True:
-        msg = v.wait_until(lambda x: x.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
-                           and x.mission_type == FENCE, 5.0, "fence item request")
-        if msg.get_type() == "MISSION_ACK":
-            return msg.type
-        p1, x, y = items[msg.seq]
-        m.mav.mission_item_int_send(m.target_system, 1, msg.seq, MAV.MAV_FRAME_GLOBAL_INT,
-                                    MAV.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 1, p1, 0, 0, 0,
-                                    x, y, 0.0, FENCE)
-
-
 def test_leaving_an_inclusion_polygon_reports_the_zone_and_rtls_at_the_edge(tmp_path):
     with Vehicle(INSTANCE, tmp_path) as v:
         gp = v.wait_until(lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.lat != 0, 30.0, "position")
@@ -52,8 +37,9 @@ def test_leaving_an_inclusion_polygon_reports_the_zone_and_rtls_at_the_edge(tmp_
         n0, e0 = lp.x, lp.y  # where gp is (on the ground, at rest)
         here = LocalFrame(gp.lat * 1e-7, gp.lon * 1e-7, 0.0)
         vertices = [here.ned_to_lla(n, e, 0.0)[:2] for n, e in POLYGON_NE_M]
-        items = [(len(vertices), round(lat * 1e7), round(lon * 1e7)) for lat, lon in vertices]
-        assert upload_fence(v, items) == MAV.MAV_MISSION_ACCEPTED
+        items = [(MAV.MAV_FRAME_GLOBAL_INT, MAV.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                  len(vertices), 0, 0, 0, round(lat * 1e7), round(lon * 1e7), 0.0) for lat, lon in vertices]
+        assert upload_items(v, FENCE, items) == MAV.MAV_MISSION_ACCEPTED
         assert set_param(v, "FENCE_TYPE", 4) == 4
         assert set_param(v, "FENCE_ENABLE", 1) == 1
         v.take_off(10.0)

@@ -211,3 +211,18 @@ def truth_at(truth, t_s: float):
 
 def wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def upload_items(v: Vehicle, mission_type: int, items: list[tuple]) -> int:
+    """MISSION_COUNT, answer every request with MISSION_ITEM_INT; the MISSION_ACK result.
+    ``items``: (frame, command, param1..4, x, y, z) per item (x, y in degE7 for global frames)."""
+    m = v.m
+    m.mav.mission_count_send(m.target_system, 1, len(items), mission_type)
+    while True:
+        msg = v.wait_until(lambda x: x.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+                           and x.mission_type == mission_type, 5.0, "mission request")
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        frame, cmd, p1, p2, p3, p4, x, y, z = items[msg.seq]
+        m.mav.mission_item_int_send(m.target_system, 1, msg.seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z,
+                                    mission_type)

@@ -92,6 +92,7 @@ class SimulatedAirframe:
         self._base = XCellModel(options=options, contact=self.ground.force, origin_alt_m=home.alt_m)
         self.model = self._base
         self.stepper = Stepper(self.model)
+        self._acts_clean = self.model.faults.actuators == _CLEAN_ACTUATORS  # applied_cmd shortcut
         self.limits = options.limits.ranges()
         #: per channel (mid-range, half-span) in rad: -1..1 maps onto lo..hi
         self._channel_map = tuple((0.5 * (lo + hi), 0.5 * (hi - lo)) for lo, hi in self.limits)
@@ -216,9 +217,9 @@ class SimulatedAirframe:
         """The servo commands after the actuator faults (effectiveness, bias, stuck: rad) and
         the engine command of the last step -- what the servos were driven with."""
         c = self.last_cmd
-        acts = self.model.faults.actuators
-        if acts == _CLEAN_ACTUATORS:  # no actuator fault: what was commanded
+        if self._acts_clean:  # no actuator fault: what was commanded
             return c
+        acts = self.model.faults.actuators
         out = []
         for ch in range(4):
             f = acts[ch]
@@ -307,10 +308,7 @@ class SimulatedAirframe:
         self._thr_fault = tuple(thr)
         self.fuel.leak_ml_s = leak_ml_s
         power *= self._fuel_power_factor  # 0 once the tank is dry
-        pf = PhysicsFaults(tuple(acts), power, tail, payload_kg, payload_pos, tuple(cg))
-        if pf != self.model.faults:
-            self.model = self._base.rebuilt(faults=pf)
-            self.stepper = Stepper(self.model)
+        self._use_faults(PhysicsFaults(tuple(acts), power, tail, payload_kg, payload_pos, tuple(cg)))
         self.sensors.set_gps_available(gps_ok)
         self.sensors.imu.set_gyro_fault_bias(*gyro_bias)
 
@@ -320,7 +318,11 @@ class SimulatedAirframe:
         fault with factor 0, on top of any active faults; rebuilt once)."""
         self.fuel_exhausted_t_s = self.time_s
         self._fuel_power_factor = 0.0
-        pf = replace(self.model.faults, engine_power_factor=0.0)
+        self._use_faults(replace(self.model.faults, engine_power_factor=0.0))
+
+    def _use_faults(self, pf: PhysicsFaults) -> None:
+        """Fly the model with physical faults ``pf`` (rebuilt only when they changed)."""
         if pf != self.model.faults:
             self.model = self._base.rebuilt(faults=pf)
             self.stepper = Stepper(self.model)
+            self._acts_clean = pf.actuators == _CLEAN_ACTUATORS
