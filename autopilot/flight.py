@@ -8,7 +8,8 @@ Phases of a flight (ArduPilot Copter behaviour where it applies):
 
 * disarmed: engine off, collective at minimum, cyclic and pedal centred;
 * armed on the ground: the rotor runs up through the governor (the governor setpoint ramps
-  0 -> 1 over ``spool_time_s``); take-off is refused until the rotor is spooled;
+  0 -> 1 over ``spool_time_s``); a take-off asked for during the run-up is accepted and waits:
+  the climb starts once the rotor is spooled (a mode change or a disarm cancels it);
 * take-off (GUIDED/AUTO, NAV_TAKEOFF): climb at ``speed_up`` to the target height above the
   take-off point, then hold position; the controller's integrators run once airborne;
 * LOITER/GUIDED hold, GUIDED position/velocity/yaw targets, legs with acceptance radius;
@@ -33,7 +34,7 @@ SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
 G = 9.81
 
 FLYABLE_MODES = {"GUIDED", "LOITER", "RTL", "LAND", "AUTO", "STABILIZE", "ALT_HOLD", "POSHOLD",
-                 "BRAKE"}
+                 "BRAKE", "SYSTEMID"}
 
 
 @dataclass
@@ -62,6 +63,24 @@ class FlightParams:
     turn_speed: float = 2.0  # m/s while turning onto the leg
     rotor_setpoint: float = 1.0  # governor setpoint, fraction of the nominal rotor speed
     arming_check: float = 1.0  # 0: no pre-arm checks (ARMING_CHECK)
+    # SYSTEMID excitation (SID_* parameters; autopilot/sysid.py)
+    sid_axis: float = 1.0  # 1 lon, 2 lat, 3 col, 4 ped, 5 throttle
+    sid_magnitude: float = 0.01  # rad (throttle: setpoint fraction)
+    sid_t_fade_in_s: float = 1.0
+    sid_t_rec_s: float = 5.0
+    sid_t_fade_out_s: float = 1.0
+    sid_f_start_hz: float = 0.5
+    sid_f_stop_hz: float = 5.0
+    sid_waveform: float = 0.0  # 0 3211, 1 doublet, 2 chirp
+    sid_t_unit_s: float = 0.3
+    sid_open_loop: float = 1.0  # 1: the excited axis's feedback is frozen during the run
+    # online identification (XC_ID_*; autopilot/identification_live.py)
+    id_enable: float = 1.0
+    id_method: float = 2.0  # 0 dm, 1 mdm, 2 rls (XC_ID_METHOD)
+    id_window: float = 150.0
+    # reconfigurable control (XC_RFC_*; autopilot/reconfig/)
+    rfc_mode: float = 0.0  # 0 fixed gains, 1 LQR redesign, 2 NN-RFC
+    rfc_threshold: float = 0.1  # relative model change that triggers a redesign
 
 
 class FlightCore:
@@ -107,6 +126,11 @@ class FlightCore:
         self._turning_to_track = False
         #: why the fuel forbids arming (set by the process from the fuel gauge), or None
         self.fuel_prearm: str | None = None
+        from autopilot.sysid import SystemIdMode
+
+        self.sysid = SystemIdMode()  # the SYSTEMID mode (mode 25)
+        #: take-off height (m above home) accepted during the rotor run-up, flown once spooled
+        self.pending_takeoff_alt_m: float | None = None
 
     # ------------------------------------------------------------------ helpers
     def _text(self, sev: int, text: str) -> None:
@@ -176,6 +200,7 @@ class FlightCore:
         self.spool = 0.0
         self.spool_start_s = None
         self.phase = "idle"
+        self.pending_takeoff_alt_m = None
         self._text(SEV_INFO, why)
 
     def set_mode(self, name: str) -> CommandResult:
@@ -190,9 +215,23 @@ class FlightCore:
         if name in ("RTL", "LAND") and self.landed and not self.armed:
             self.mode = name
             return CommandResult(ACCEPTED)
+        if name == "SYSTEMID" or self.sysid.active:
+            if name == "SYSTEMID":
+                if self.sysid.active:
+                    return CommandResult(ACCEPTED)
+                why = self.sysid.start(self)
+                if why is not None:
+                    self._text(SEV_WARNING, why)
+                    return CommandResult(DENIED, why)
+                self.mode = name
+                self._text(SEV_INFO, "Mode SYSTEMID")
+                return CommandResult(ACCEPTED)
+            self.sysid.abort()  # any other mode (pilot, failsafe, fence) ends the manoeuvre
         prev = self.mode
         self.mode = name
         self.rtl_in_auto = False
+        if name != prev:
+            self.pending_takeoff_alt_m = None  # a take-off waiting for the run-up is cancelled
         if self.nav is not None and not self.landed:
             if name in ("LOITER", "GUIDED", "POSHOLD", "BRAKE", "ALT_HOLD", "STABILIZE"):
                 self._hold_here()
@@ -216,8 +255,15 @@ class FlightCore:
         if not self.landed:
             return CommandResult(DENIED, "already flying")
         if not self.rotor_spooled():
-            self._text(SEV_WARNING, "Takeoff refused: rotor still running up")
-            return CommandResult(TEMP_REJECTED, "rotor running up")
+            # arm() then takeoff() at once (MAVSDK, MAVProxy): accepted now, the climb starts in
+            # update() when the rotor is at speed; a mode change or a disarm cancels it
+            self.pending_takeoff_alt_m = float(altitude_rel_m)
+            self._text(SEV_INFO, "Takeoff: climb starts when the rotor is at speed")
+            return CommandResult(ACCEPTED, "rotor running up")
+        return self._start_takeoff(altitude_rel_m)
+
+    def _start_takeoff(self, altitude_rel_m: float) -> CommandResult:
+        self.pending_takeoff_alt_m = None
         alt = altitude_rel_m if altitude_rel_m > 0.5 else self.p.takeoff_alt_m
         pos = self._pos()
         self.home_ned = tuple(pos) if self.home_ned is None else self.home_ned
@@ -356,6 +402,8 @@ class FlightCore:
             ramp = target * (t - self.spool_start_s) / max(self.p.spool_time_s, 1e-3)
             self.spool = target if ramp >= target or self.spool > target else ramp
         euler = nav.euler_rad
+        if self.pending_takeoff_alt_m is not None and self.phase == "spool" and self.rotor_spooled():
+            self._start_takeoff(self.pending_takeoff_alt_m)  # accepted during the run-up
         if self.landed and self.phase in ("spool", "idle", "landed_wait"):
             # on the ground: collective flat, cyclic neutral, pedal to hold the torque
             self.psi_ref = euler[2]
@@ -414,7 +462,10 @@ class FlightCore:
                                 self.psi_ref, integrate=airborne, schedule_speed=sched,
                                 attitude_ff=att_ff)
         self._check_liftoff_touchdown(dt)
-        self.controls = self._to_hil(delta, self.spool)
+        spool = self.spool
+        if self.sysid.active:
+            delta, spool = self.sysid.step(self, delta, spool)
+        self.controls = self._to_hil(delta, spool)
         self._fill_status()
         return self.controls
 

@@ -7,6 +7,13 @@ sample's time_usec. Every ``gcs_period_s`` of sim time the GCS server (MAVLink l
 parameters, missions, telemetry) is polled with the vehicle status, after the fuel gauge
 (:mod:`autopilot.fuel`, fed by the SITL's 4 Hz fuel-flow BATTERY_STATUS) and the failsafes.
 
+Fleet clock (``--fleet-sync``, :mod:`autopilot.fleet_sync`, FLEET_PROTOCOL §D): at a step whose
+time_usec is a fleet tick t_j the order is navigation filter -> state stamped t_j out
+(LOCAL_POSITION_NED on every link, the Zenoh state) -> wait, polling the MAVLink links (every
+message handled in arrival order) for the FLEET_TICK release or the timeout -> flight core ->
+HIL_ACTUATOR_CONTROLS; the SITL holds sim time meanwhile (lockstep). Zenoh side: ``zenoh``
+(:class:`autopilot.zenoh_side.ZenohSide`, its ``publish_json`` for other modules), None when off.
+
 Sim time comes only from the HIL stamps. If the SITL's time goes backwards (it restarted),
 the filter and flight core are rebuilt and the vehicle starts over on the ground.
 """
@@ -26,11 +33,13 @@ from autopilot.control.controller import ControlLimits
 from autopilot.control.design import LqrWeights, NominalDesignModel, design
 from autopilot.failsafe import Failsafes, distance_2d
 from autopilot.fence import FenceGeometry
+from autopilot.fleet_sync import Decision, release_of
 from autopilot.flight import FlightCore, FlightParams
 from autopilot.fuel import FuelGauge
 from autopilot.mavlink.mission import FENCE
 from autopilot.navigation.config import NavConfig
 from autopilot.navigation.ekf import NavFilter
+from autopilot.zenoh_side import state_message
 from sitl.common.frames import quaternion_to_euler
 from sitl.common.geodesy import LocalFrame
 from sitl.common.hil.codec import (
@@ -48,11 +57,14 @@ from sitl.model.options import PHYSICAL
 #: LQR weights of the default design (see autopilot/control/design.py for the state order)
 #: (tuned on the nonlinear model in closed loop with the EKF: heave weight limited by the
 #: rotor-speed/governor coupling the design model does not contain -- stronger heave gains
-#: (R_col 100) limit-cycle on the collective)
+#: (R_col 100) limit-cycle on the collective). R_col 1000 and R_ped 1000 (were 300 and 50):
+#: with the servos and the one-step delay in the loop (xcell-margins) R_ped 50 put the yaw
+#: loop's crossover at 33 rad/s, on the servo bandwidth: unstable at 31.6 rad/s, and the SITL
+#: hover limit-cycled there (r std 0.63 rad/s, pedal rate-limited); R_col 300 had 5.3 dB.
 DEFAULT_WEIGHTS = LqrWeights(
     q_state=(1.0, 1.0, 4.0, 8.0, 8.0, 30.0, 0.5, 0.5, 5.0, 0.1, 0.1),
     q_integral=(0.3, 0.3, 1.0, 2.0),
-    r_input=(3000.0, 3000.0, 300.0, 50.0),
+    r_input=(3000.0, 3000.0, 1000.0, 1000.0),
 )
 
 
@@ -119,6 +131,22 @@ class AutopilotProcess:
         self._gcs_busy = False
         self.gcs = gcs_factory(self) if gcs_factory is not None else None
         self.steps = 0
+        #: fleet clock (autopilot.fleet_sync.FleetSync, --fleet-sync) and Zenoh side
+        #: (autopilot.zenoh_side.ZenohSide); None = off, at no cost
+        self.fleet = None
+        self.zenoh = None
+        self.fleet_origin: LocalFrame | None = None  # frame of the Zenoh state (--fleet-origin)
+        self._next_state_t = 0.0
+        #: rotor-state observer + live identification (autopilot/identification_live.py)
+        from autopilot.identification_live import EstimationHook
+
+        links = getattr(self.gcs, "links", None)
+        self.estimation = EstimationHook(self.flight_params, self.flight.hil_ranges,
+                                         getattr(links, "log_dir", None), instance + 1)
+        #: reconfigurable control, XC_RFC_MODE (autopilot/reconfig/manager.py)
+        from autopilot.reconfig.manager import Reconfigurator
+
+        self.reconfig = Reconfigurator(self.design_model, lambda: self.weights)
 
     def _reset_vehicle(self) -> None:
         if self.config_hook is not None:  # parameters that apply at (re)start: EK_*
@@ -136,6 +164,7 @@ class AutopilotProcess:
         self._nav_ok = False
         self._nav_status = None
         self._baro_alt_m: float | None = None
+        self._announce_origin = False
 
     def set_weights(self, weights: LqrWeights) -> None:
         """Redesign the controller with new LQR weights (in flight: the integrators stay)."""
@@ -201,6 +230,7 @@ class AutopilotProcess:
             if self._baro_alt_m is None:
                 return
             self.origin = LocalFrame(fix.lat_deg, fix.lon_deg, self._baro_alt_m)
+            self._announce_origin = True  # GPS_GLOBAL_ORIGIN to every link (as ArduPilot)
             self.log(f"navigation origin {fix.lat_deg:.7f}, {fix.lon_deg:.7f}, "
                      f"{self._baro_alt_m:.2f} m (barometric)")
         n, e, d = self.origin.lla_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
@@ -235,9 +265,16 @@ class AutopilotProcess:
             self._nav_ok = st.healthy and st.aligned
             self._next_status_t = t + 0.05
         fix = self.last_gps.fix_type if self.last_gps is not None else 0
+        if self.fleet is not None:  # state stamped t_j out, wait for the release (FLEET_PROTOCOL §D)
+            self._fleet_tick(s.time_usec, t)
         if not nav.initialised:  # not initialised yet: stay disarmed and safe
             return [0.0, 0.0, -1.0, 0.0, 0.0]
-        return self.flight.update(t, dt, NavView(nav), self._nav_ok, fix)
+        controls = self.flight.update(t, dt, NavView(nav), self._nav_ok, fix)
+        if self.estimation is not None:
+            self.estimation.step(t, dt, nav, self.flight, controls)
+        if self.reconfig is not None:
+            self.reconfig.step(t, self)
+        return controls
 
     # ------------------------------------------------------------------ loop
     def hello(self) -> None:
@@ -301,6 +338,17 @@ class AutopilotProcess:
                                 self.next_gcs_t = t + self.gcs_period_s
                                 self._update_fuel(t)
                                 self._check_failsafes(t)
+                                if self.zenoh is not None and t >= self._next_state_t:
+                                    self._publish_zenoh_state(m.time_usec)
+                                if self.estimation is not None:
+                                    self.estimation.publish(t, self.gcs,
+                                                            getattr(self.zenoh, "publish_json", None))
+                                if self._announce_origin and self.gcs is not None:
+                                    # (the status carries the origin once the filter has a solution)
+                                    origin_msg = self.gcs.telemetry.gps_global_origin(self.status(), t)
+                                    if origin_msg is not None:
+                                        self._announce_origin = False
+                                        self.gcs.broadcast(origin_msg)
                             if self.gcs is not None:
                                 # a link that just talked is polled every step: transfers
                                 # (missions, parameters) are not held to the poll period
@@ -421,7 +469,78 @@ class AutopilotProcess:
     def stop(self) -> None:
         self.running = False
 
+    # ------------------------------------------------------------------ fleet clock, Zenoh
+    def enable_fleet_sync(self, fleet) -> None:
+        """Hold every fleet tick until the ground station's release (``fleet``: a
+        :class:`autopilot.fleet_sync.FleetSync`); needs the GCS server (its links carry the
+        releases)."""
+        if self.gcs is None:
+            raise ValueError("the fleet clock needs the MAVLink links (no --no-gcs)")
+        self.fleet = fleet
+        self.gcs.links.on_message = self._on_link_message
+
+    def _on_link_message(self, link, msg) -> None:
+        rel = release_of(msg)
+        if rel is None or self.fleet is None:
+            return
+        if not self.fleet.on_release(*rel) and self.fleet.counters.rejected == 1:
+            self.log(f"fleet clock: release {rel} rejected (time_boot_ms must be tick * "
+                     f"{self.fleet.period_us / 1000:g} ms)")
+
+    def _publish_zenoh_state(self, time_usec: int, tick: int | None = None) -> None:
+        self._next_state_t = time_usec * 1e-6 + 0.1
+        sysid = self.gcs.system_id if self.gcs is not None else self.instance + 1
+        self.zenoh.publish_state(state_message(sysid, time_usec, self.status(), self._nav_ok,
+                                               self.origin, self.fleet_origin, tick,
+                                               position_known=self.nav.initialised))
+
+    def _publish_tick_state(self, time_usec: int, tick: int, status) -> None:
+        """LOCAL_POSITION_NED stamped t_j (EKF-origin frame) on every link, and the Zenoh
+        state JSON of tick ``tick``."""
+        gcs = self.gcs
+        n, e, d = status.position_ned_m
+        vn, ve, vd = status.velocity_ned_m_s
+        gcs.broadcast(gcs.telemetry.mav.local_position_ned_encode(
+            self.fleet.tick_ms(tick), n, e, d, vn, ve, vd))
+        gcs.links.flush(time_usec * 1e-6)
+        if self.zenoh is not None:
+            self._publish_zenoh_state(time_usec, tick)
+
+    def _fleet_tick(self, time_usec: int, t: float) -> None:
+        """At tick t_j: publish the state, then poll the links (every message handled in
+        arrival order) until the release, or the timeout."""
+        fleet = self.fleet
+        tick = fleet.tick_of(time_usec)
+        if tick is None:
+            return
+        status = self.status()
+        self._publish_tick_state(time_usec, tick, status)
+        if not fleet.arrive(tick, time.monotonic()):
+            return
+        gcs = self.gcs
+        while self.running:
+            gcs.poll(t, status, 0.05)
+            now = time.monotonic()
+            decision = fleet.poll(now)
+            if decision is Decision.GO:
+                return
+            if decision is Decision.LOST:
+                text = ("fleet clock lost" if fleet.counters.releases else
+                        "fleet clock: no first release, running free")
+                self.log(f"{text} (no FLEET_TICK {tick} within {fleet.timeout_s:g} s wall)")
+                gcs.send_statustext(4, text)  # MAV_SEVERITY_WARNING
+                return
+            status = self.status()
+            if fleet.resend_due(now):
+                self._publish_tick_state(time_usec, tick, status)
+
     def close(self) -> None:
+        if self.estimation is not None:
+            self.estimation.close()
+        if self.reconfig is not None:
+            self.reconfig.close()
         if self.gcs is not None:
             self.gcs.close()
+        if self.zenoh is not None:
+            self.zenoh.close()
         self.sock.close()

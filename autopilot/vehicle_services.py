@@ -16,6 +16,7 @@ from autopilot.flight import FlightParams
 from autopilot.mavlink.gcs import GcsServer
 from autopilot.mavlink.mission import MissionStorage, MissionStore
 from autopilot.mavlink.params import ParamFile, ParamRegistry, standard_registry
+from autopilot.mavlink.signing import attach_to_gcs as attach_signing
 
 #: parameter -> (FlightParams field, scale to SI)
 FLIGHT_PARAM_MAP = {
@@ -32,6 +33,14 @@ FLIGHT_PARAM_MAP = {
     "XC_YAWRATE_MAX": ("yaw_rate_max", math.pi / 180.0),
     "XC_GOV_RPM": ("rotor_setpoint", 2.0 * math.pi / 60.0 / 167.0),  # rpm -> fraction of 167 rad/s
     "ARMING_CHECK": ("arming_check", 1.0),
+    "SID_AXIS": ("sid_axis", 1.0), "SID_MAGNITUDE": ("sid_magnitude", 1.0),
+    "SID_T_FADE_IN": ("sid_t_fade_in_s", 1.0), "SID_T_REC": ("sid_t_rec_s", 1.0),
+    "SID_T_FADE_OUT": ("sid_t_fade_out_s", 1.0), "SID_F_START_HZ": ("sid_f_start_hz", 1.0),
+    "SID_F_STOP_HZ": ("sid_f_stop_hz", 1.0), "SID_WAVEFORM": ("sid_waveform", 1.0),
+    "SID_T_UNIT": ("sid_t_unit_s", 1.0), "XC_SID_OPENLOOP": ("sid_open_loop", 1.0),
+    "XC_ID_ENABLE": ("id_enable", 1.0), "XC_ID_METHOD": ("id_method", 1.0),
+    "XC_ID_WINDOW": ("id_window", 1.0),
+    "XC_RFC_MODE": ("rfc_mode", 1.0), "XC_RFC_THRESH": ("rfc_threshold", 1.0),
 }
 
 #: parameter -> LqrWeights entry: (field, indices) in q_state / q_integral / r_input
@@ -155,7 +164,9 @@ def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path |
         proc.set_velocity_error_max(float(services.registry.get("XC_VEL_ERR_MAX")))
         proc.reset_vehicle()
         proc.attach_missions(services.missions)
-        return GcsServer(instance, proc.vehicle, services.registry, services.missions, log_dir,
-                         extra_urls=urls, reboot_cb=proc.request_reboot)
+        gcs = GcsServer(instance, proc.vehicle, services.registry, services.missions, log_dir,
+                        extra_urls=urls, reboot_cb=proc.request_reboot)
+        attach_signing(gcs, services.dir)  # MAVLink 2 signing key: services.dir/signing.json
+        return gcs
 
     return factory

@@ -32,9 +32,6 @@ import json
 import math
 import os
 import random
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -73,61 +70,6 @@ def summary_ms(values_s: list[float]) -> dict:
 
 
 # ----------------------------------------------------------------------------- the vehicle
-
-def _bindable(kind: int, port: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        if kind == socket.SOCK_STREAM:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance(base: int) -> int:
-    for n in range(base, 201):
-        if (_bindable(socket.SOCK_STREAM, 5760 + 10 * n) and _bindable(socket.SOCK_DGRAM, 4560 + n)
-                and _bindable(socket.SOCK_DGRAM, 4660 + n)):
-            return n
-    raise RuntimeError(f"no free vehicle instance from {base} to 200")
-
-
-class VehicleProcess:
-    """``xcell-vehicle --instance N`` in a temporary directory; ``stop()`` leaves nothing."""
-
-    def __init__(self, instance: int, speedup: float, work_dir: str) -> None:
-        self.instance = instance
-        self.url = f"tcp:127.0.0.1:{5760 + 10 * instance}"
-        self.err_path = os.path.join(work_dir, "vehicle.err")
-        self._err = open(self.err_path, "w")  # noqa: SIM115 (closed in stop)
-        self.t_start = time.perf_counter()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "autopilot.cli.vehicle", "--instance", str(instance),
-             "--speedup", f"{speedup:g}", "--state-dir", os.path.join(work_dir, "state"),
-             "--log-dir", os.path.join(work_dir, "logs")],
-            cwd=work_dir, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._err,
-            env={**os.environ, "PYTHONPATH": os.pathsep.join(
-                p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)})
-
-    def errors(self) -> str:
-        self._err.flush()
-        with open(self.err_path) as f:
-            return f.read()[-2000:]
-
-    def stop(self) -> int | None:
-        p = self.proc
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
-        if not self._err.closed:
-            self._err.close()
-        return p.returncode
-
 
 # ----------------------------------------------------------------------------- measurements
 
@@ -244,6 +186,7 @@ def gcs_period_s() -> float:
 
 def run(args) -> dict:
     from autopilot.cli.mission import open_link
+    from autopilot.harness.launch import VehicleConfig, VehicleProcess, free_instances
 
     rep: dict = {"machine": machine_info(),
                  "settings": {"commands": args.commands, "param_repeats": args.param_repeats,
@@ -252,16 +195,20 @@ def run(args) -> dict:
                               "phase_pause_max_ms": PHASE_PAUSE_MAX_S * 1e3,
                               "gcs_period_s": gcs_period_s()}}
     with tempfile.TemporaryDirectory(prefix="bench_mavlink-") as work:
-        n = free_instance(args.base_instance)
-        veh = VehicleProcess(n, args.speedup, work)
-        rep["vehicle"] = {"instance": n, "url": veh.url, "pid": veh.proc.pid}
+        (n,) = free_instances(1, start=args.base_instance)
+        veh = VehicleProcess(VehicleConfig(instance=n, speedup=args.speedup, log_dir=os.path.join(work, "logs"),
+                                           state_dir=os.path.join(work, "state"), cwd=work))
+        t_start = time.perf_counter()
+        veh.start()
+        url = f"tcp:127.0.0.1:{veh.tcp_port}"
+        rep["vehicle"] = {"instance": n, "url": url, "pid": veh.pid}
         conn = None
         try:
             try:
-                conn, hb = open_link(veh.url, 60.0)
+                conn, hb = open_link(url, 60.0)
             except Exception as exc:
-                raise RuntimeError(f"vehicle did not start: {exc}\n{veh.errors()}") from None
-            rep["vehicle"]["start_s"] = time.perf_counter() - veh.t_start
+                raise RuntimeError(f"vehicle did not start: {exc}\n{veh.stderr_tail(2000)}") from None
+            rep["vehicle"]["start_s"] = time.perf_counter() - t_start
             target = (hb.get_srcSystem(), hb.get_srcComponent())
             rep["vehicle"]["system_id"] = target[0]
             home = home_of(conn, target)

@@ -38,20 +38,19 @@ import math
 import multiprocessing
 import os
 import select
-import shutil
 import socket
 import struct
-import subprocess
 import sys
 import tempfile
-import threading
 import time
-from pathlib import Path
 
 from benchlib import loadavg as _loadavg
 from benchlib import machine_info
 from pymavlink.dialects.v20 import ardupilotmega as _mavlink
 
+from autopilot.harness.children import DrainedChild, console_script
+from autopilot.harness.launch import free_instances as _free_instances
+from autopilot.harness.launch import release_instance
 from sitl.common.hil.codec import crc16_mcrf4xx
 
 REQ_LOCKSTEP_RTF = 20.0
@@ -191,93 +190,38 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
 
 # ----------------------------------------------------------------------------- SITL processes
 
-def sitl_command() -> list[str]:
-    exe = Path(sys.executable).with_name("xcell-sitl")
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("xcell-sitl")
-    return [found] if found else [sys.executable, "-m", "sitl.cli.sitl"]
-
-
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 class Sitl:
-    """One xcell-sitl subprocess; stdout and stderr are drained by threads (never blocking it)."""
+    """One xcell-sitl subprocess (the harness' drained child: stdout and stderr read by threads)."""
+
+    READY = "X-Cell SITL instance"
 
     def __init__(self, instance: int, speedup: float, duration_s: float, log_dir: str) -> None:
         self.instance = instance
-        argv = [*sitl_command(), "--instance", str(instance), "--speedup", f"{speedup:g}",
-                "--duration", f"{duration_s:.6f}", "--log-dir", log_dir]
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        self.stderr: list[str] = []
-        self.stdout: list[str] = []
-        self.ready = threading.Event()
-        self._threads = [threading.Thread(target=self._drain_stderr, daemon=True),
-                         threading.Thread(target=self._drain_stdout, daemon=True)]
-        for t in self._threads:
-            t.start()
-
-    def _drain_stderr(self) -> None:
-        for line in self.proc.stderr:
-            self.stderr.append(line.rstrip())
-            if "X-Cell SITL instance" in line:
-                self.ready.set()
-        self.ready.set()
-
-    def _drain_stdout(self) -> None:
-        for line in self.proc.stdout:
-            if line.strip():
-                self.stdout.append(line.strip())
+        argv = [*console_script("xcell-sitl", "sitl.cli.sitl"), "--instance", str(instance),
+                "--speedup", f"{speedup:g}", "--duration", f"{duration_s:.6f}", "--log-dir", log_dir]
+        self.child = DrainedChild(argv)
+        self.proc = self.child.proc
 
     def wait_ready(self, timeout_s: float = 30.0) -> None:
-        if not self.ready.wait(timeout_s) or self.proc.poll() is not None:
-            raise RuntimeError(f"xcell-sitl {self.instance} did not start:\n" + "\n".join(self.stderr))
+        if self.child.wait_stderr(self.READY, timeout_s) is None or self.proc.poll() is not None:
+            raise RuntimeError(f"xcell-sitl {self.instance} did not start:\n" + self.child.stderr_text)
 
     def summary(self, timeout_s: float = 60.0) -> dict:
         """The final JSON line of stdout, once the SITL has ended its run (--duration)."""
-        self.proc.wait(timeout_s)
-        for t in self._threads:
-            t.join(5.0)
-        if self.proc.returncode != 0 or not self.stdout:
-            raise RuntimeError(f"xcell-sitl {self.instance} exited {self.proc.returncode}:\n"
-                               + "\n".join(self.stderr))
-        return json.loads(self.stdout[-1])
+        rc = self.child.wait_exit(timeout_s)
+        lines = [ln.strip() for ln in self.child.stdout if ln.strip()]
+        if rc != 0 or not lines:
+            raise RuntimeError(f"xcell-sitl {self.instance} exited {rc}:\n" + self.child.stderr_text)
+        return json.loads(lines[-1])
 
     def kill(self) -> None:
-        p = self.proc
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(3.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
-        for s in (p.stdout, p.stderr):
-            if s is not None and not s.closed:
-                try:
-                    s.close()
-                except OSError:
-                    pass
+        self.child.kill(term_s=3.0)
+        release_instance(self.instance)
 
 
 def free_instances(n: int, base: int) -> list[int]:
-    out = []
-    k = base
-    while len(out) < n:
-        if k > 200:
-            raise RuntimeError(f"not enough free SITL instance numbers from {base}")
-        if _port_free(4560 + k) and _port_free(4660 + k):
-            out.append(k)
-        k += 1
-    return out
+    """``n`` instance numbers from ``base`` whose ports are free (reserved by the harness)."""
+    return _free_instances(n, start=base)
 
 
 # ----------------------------------------------------------------------------- measurements

@@ -63,10 +63,7 @@ import json
 import math
 import os
 import re
-import shutil
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -75,6 +72,12 @@ from pathlib import Path
 
 from benchlib import loadavg as _loadavg
 from benchlib import machine_info
+
+from autopilot.harness.children import DrainedChild, console_script
+from autopilot.harness.launch import free_instances as _free_instances
+from autopilot.harness.launch import release_instance
+from autopilot.harness.link import VehicleLink
+from autopilot.harness.sitl_control import control_command
 
 REQ_FLIGHT_RTF = 5.0
 REQ_FLEET_N = 4
@@ -187,152 +190,18 @@ def wait_quiet(max_s: float, window_s: float = 3.0) -> dict:
 
 # ----------------------------------------------------------------------------- processes
 
-def console_script(name: str, module: str) -> list[str]:
-    """``name`` from this interpreter's environment, else on PATH, else ``python -m module``."""
-    exe = Path(sys.executable).with_name(name)
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which(name)
-    return [found] if found else [sys.executable, "-m", module]
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def free_instances(n: int, base: int) -> list[int]:
-    """``n`` instance numbers from ``base`` whose HIL, control and MAVLink ports are free."""
-    out = []
-    k = base
-    while len(out) < n:
-        if k > 200:
-            raise RuntimeError(f"not enough free vehicle instance numbers from {base}")
-        if _udp_free(4560 + k) and _udp_free(4660 + k) and _tcp_free(5760 + 10 * k):
-            out.append(k)
-        k += 1
-    return out
+    """``n`` instance numbers from ``base`` whose ports are free (reserved by the harness)."""
+    return _free_instances(n, start=base)
 
 
-class Child:
+class Child(DrainedChild):
     """One subprocess whose stdout and stderr are drained by threads into lists (and stderr
-    into a file in the run directory), so it never blocks on a full pipe."""
+    into a file in the run directory), so it never blocks on a full pipe; kept in ``registry``."""
 
     def __init__(self, argv: list[str], stderr_path: str, cwd: str, registry: list[Child]) -> None:
-        self.argv = argv
-        self.stdout: list[str] = []
-        self.stderr: list[str] = []
-        self._cond = threading.Condition()
-        self._err_file = open(stderr_path, "w")  # noqa: SIM115 (closed by the drain thread)
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, cwd=cwd, bufsize=1)
+        super().__init__(argv, cwd=cwd, stderr_path=stderr_path)
         registry.append(self)
-        self.paused = False
-        self._threads = [threading.Thread(target=self._drain, args=(self.proc.stdout, self.stdout, None),
-                                          daemon=True),
-                         threading.Thread(target=self._drain, args=(self.proc.stderr, self.stderr,
-                                                                    self._err_file), daemon=True)]
-        for t in self._threads:
-            t.start()
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def _drain(self, stream, sink: list[str], copy) -> None:
-        try:
-            for line in stream:
-                with self._cond:
-                    sink.append(line.rstrip("\n"))
-                    self._cond.notify_all()
-                if copy is not None:
-                    copy.write(line)
-                    copy.flush()
-        except (OSError, ValueError):
-            pass
-        finally:
-            if copy is not None:
-                copy.close()
-            with self._cond:
-                self._cond.notify_all()
-
-    def wait_stderr(self, text: str, timeout_s: float) -> bool:
-        """True once a stderr line contains ``text``; False on exit or timeout."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                if any(text in line for line in self.stderr):
-                    return True
-                left = deadline - time.monotonic()
-                if left <= 0 or (self.proc.poll() is not None and not any(t.is_alive() for t in self._threads)):
-                    return False
-                self._cond.wait(min(left, 0.1))
-
-    def stderr_tail(self, n: int = 15) -> str:
-        with self._cond:
-            return "\n".join(self.stderr[-n:])
-
-    def pause(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGSTOP)
-            self.paused = True
-
-    def resume(self) -> None:
-        if self.paused and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)
-        self.paused = False
-
-    def wait_exit(self, timeout_s: float) -> int | None:
-        try:
-            rc = self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            return None
-        for t in self._threads:
-            t.join(5.0)
-        return rc
-
-    def kill(self) -> None:
-        """Terminate (after resuming it if paused), then kill; close the pipes."""
-        p = self.proc
-        if p.poll() is None:
-            self.resume()
-            p.terminate()
-            try:
-                p.wait(5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(10.0)
-        for t in self._threads:
-            t.join(2.0)
-        for s in (p.stdout, p.stderr):
-            if s is not None and not s.closed:
-                try:
-                    s.close()
-                except OSError:
-                    pass
-
-
-def control_command(instance: int, text: str, timeout_s: float = 3.0) -> str:
-    """One text command to the SITL's control socket (UDP 4660+N); its reply."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        s.settimeout(timeout_s)
-        s.sendto(text.encode(), ("127.0.0.1", 4660 + instance))
-        data, _ = s.recvfrom(65536)
-    return data.decode("utf-8", "replace")
 
 
 class VehicleProcs:
@@ -403,6 +272,7 @@ class VehicleProcs:
         for c in (self.autopilot, self.sitl):
             if c is not None:
                 c.kill()
+        release_instance(self.instance)
 
 
 def launch(vehicles: list[VehicleProcs], pause_autopilots: bool) -> None:
@@ -458,19 +328,17 @@ class Link:
         #: more than GAP_REPORT_S (a stall of the pair, or of this client): sim s, phase, excess ms
         self.gaps: list[dict] = []
         self._last_stamp: tuple[float, float] | None = None
-        port = 5760 + 10 * instance
-        while True:
-            try:
-                self.m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
-                                                    source_component=190, autoreconnect=False, retries=0)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        self.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 1e9,
-                      "first HEARTBEAT", wall_s=30.0)
-        self.system = self.last_hb.get_srcSystem()
+        # connected by the harness (retries while the autopilot starts, waits for its HEARTBEAT);
+        # this client pumps by itself (its own GCS heartbeat, stall detection), no streams asked yet
+        try:
+            self.harness_link = VehicleLink.connect(f"tcp:127.0.0.1:{5760 + 10 * instance}",
+                                                    wall_timeout_s=max(5.0, min(30.0, deadline - time.monotonic())),
+                                                    rates={}, gcs_heartbeat=False)
+        except AssertionError as exc:
+            raise BenchError(f"instance {instance}: {exc}") from None
+        self.m = self.harness_link.mavlink
+        self.last_hb = self.harness_link.last("HEARTBEAT")
+        self.system = self.harness_link.sysid
 
     def _check_deadline(self, what: str) -> None:
         if time.monotonic() > self.deadline:

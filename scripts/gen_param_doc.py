@@ -60,6 +60,7 @@ GROUPS: tuple[tuple[tuple[str, ...], str], ...] = (
     (("EK_RSO_",), "Rotor-state observer"),
     (("EK_",), "Navigation filter"),
     (("XC_ID_",), "Online identification"),
+    (("SID_", "XC_SID_"), "System identification (SYSTEMID mode 25)"),
 )
 OTHER_GROUP = "Other"
 

@@ -20,7 +20,8 @@ controls received; after ``failsafe_s`` without controls it applies the document
 
 A text control socket on 127.0.0.1:4660+N takes one command per datagram and answers it:
 ``fault <kind> key=value ...`` (same syntax as the scenario's run-time faults), ``status``,
-``stop``.
+``flush`` (write the buffered truth-log records now, so a reader sees the log up to this
+step; answers ``ok flushed <time_usec>``), ``stop``.
 """
 
 from __future__ import annotations
@@ -166,6 +167,10 @@ class SitlProcess:
             if text == "stop":
                 self.running = False
                 return "ok stopping"
+            if text == "flush":  # the truth log up to now on disk (readers of a running SITL)
+                if self.truth is not None:
+                    self.truth.flush()
+                return f"ok flushed {self.af.time_usec}"
             if text.startswith("fault"):
                 fid = self.af.command_fault(text)
                 return f"ok fault {fid}"

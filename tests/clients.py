@@ -1,12 +1,13 @@
 """Helpers for the acceptance tests with the real ground-station clients (MAVProxy, MAVSDK).
 
-* :func:`free_vehicle_instance` - an instance number in 120..129 whose ports are all free.
-* :class:`SideLink` - a started ``xcell-vehicle`` (``tests.vehicle_harness.Vehicle``) whose
-  pymavlink TCP link, a second client beside the one under test, is drained by a thread.
-  It keeps the sim time (``sim_s``, from the autopilot's ``time_boot_ms``) and the last
-  messages, and can read a parameter or download the mission by itself, so a test can check
-  the vehicle's state independently of what the client prints.  Waits are on sim time with
-  the harness' wall-clock deadline as a safety net.
+* :func:`free_vehicle_instance` - a free instance number (the public harness' allocator,
+  :func:`autopilot.harness.launch.free_instances`: ports checked and the number reserved).
+* :class:`SideLink` - a started ``xcell-vehicle`` (:class:`autopilot.harness.vehicle.SimVehicle`)
+  whose pymavlink TCP link, a second client beside the one under test, is drained by a thread
+  (:meth:`autopilot.harness.link.VehicleLink.start_drain`). It keeps the sim time (``sim_s``,
+  from the autopilot's ``time_boot_ms``) and the last messages, and can read a parameter or
+  download the mission by itself, so a test can check the vehicle's state independently of
+  what the client prints.  Waits are on sim time with a wall-clock deadline as a safety net.
 * :class:`MavProxy` - ``mavproxy.py`` as a subprocess, commands written to its standard input
   (the interactive shell, reading a pipe), its standard output collected line by line.
 * :func:`read_wpl` - the items of a ``QGC WPL 110`` file, parsed here independently of the
@@ -21,7 +22,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -29,104 +29,87 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from tests.vehicle_harness import MAV, Vehicle
+from autopilot.harness.launch import free_instances, start_child, stop_popen
+from autopilot.harness.vehicle import SimVehicle
+from tests.vehicle_harness import MAV
 
 CLIENT_INSTANCES = range(120, 130)
 KEEP = {"PARAM_VALUE", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK", "MISSION_CURRENT",
         "SYS_STATUS", "HOME_POSITION", "MISSION_ITEM_REACHED"}
 
 
-def _port_free(kind: int, port: int) -> bool:
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        if kind == socket.SOCK_STREAM:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(("127.0.0.1", port))
-    except OSError:
-        return False
-    finally:
-        s.close()
-    return True
+def free_vehicle_instance() -> int:
+    """An instance N in 120..129 whose MAVLink TCP 5760+10N, HIL UDP 4560+N, SITL control
+    UDP 4660+N and API UDP 14540+N ports can be bound now, reserved for this process until
+    the vehicle on it stops (so no stale vehicle answers and no parallel run takes it)."""
+    return free_instances(1, start=CLIENT_INSTANCES.start, stop=CLIENT_INSTANCES.stop - 1)[0]
 
 
-def free_vehicle_instance(skip: tuple[int, ...] = ()) -> int:
-    """First instance N in 120..129 (not in ``skip``) whose MAVLink TCP 5760+10N, HIL UDP
-    4560+N and SITL control UDP 4660+N ports can be bound now (so no stale vehicle answers)."""
-    for n in CLIENT_INSTANCES:
-        if n in skip:
-            continue
-        if (_port_free(socket.SOCK_STREAM, 5760 + 10 * n) and _port_free(socket.SOCK_DGRAM, 4560 + n)
-                and _port_free(socket.SOCK_DGRAM, 4660 + n)):
-            return n
-    raise RuntimeError("no free vehicle instance in 120..129")
+class _ProcessView:
+    """``link.vehicle.proc`` / ``.deadline`` as the older tests read them."""
+
+    def __init__(self, sim: SimVehicle, deadline: float) -> None:
+        self.sim = sim
+        self.proc = sim.process.proc
+        self.deadline = deadline
 
 
 class SideLink:
     """A started vehicle and a pymavlink link to it drained by a background thread."""
 
     def __init__(self, tmp_path, speedup: float, wall_timeout_s: float = 240.0, seed: int = 0) -> None:
-        self.instance = free_vehicle_instance()
-        self.port = 5760 + 10 * self.instance
-        self.sysid = self.instance + 1
         Path(tmp_path).mkdir(parents=True, exist_ok=True)
-        self.vehicle = Vehicle(self.instance, tmp_path, speedup=speedup, seed=seed,
-                               wall_timeout_s=wall_timeout_s)
-        self.vehicle.keep |= KEEP
-        self.lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, name=f"side-link-{self.instance}", daemon=True)
-        self._thread.start()
+        self.sim = SimVehicle.start(tmp_path, instance=free_vehicle_instance(), speedup=speedup, seed=seed,
+                                    wall_timeout_s=wall_timeout_s)
+        self.instance = self.sim.instance
+        self.port = self.sim.process.tcp_port
+        self.api_udp_port = self.sim.process.api_udp_port
+        self.sysid = self.sim.sysid
+        self.deadline = time.monotonic() + wall_timeout_s
+        self.vehicle = _ProcessView(self.sim, self.deadline)
+        self.link = self.sim.link
+        self.link.keep |= KEEP
+        self.link.start_drain()
+        self.lock = self.link.lock
         self.truth = None
         self._header = None
         self._stopped = False
 
-    # --- the drain thread ----------------------------------------------------------------------
-    def _drain(self) -> None:
-        v = self.vehicle
-        while not self._stop.is_set():
-            try:
-                with self.lock:
-                    v.pump(0.02)
-            except (OSError, AttributeError):  # link closed by stop()
-                return
-
     @property
     def sim_s(self) -> float:
-        return self.vehicle.sim_s
+        return self.link.sim_s
 
     def errors(self) -> str:
-        return self.vehicle.errors()
+        return self.sim.process.stderr_tail(3000)
 
     def msgs(self, kind: str) -> list:
-        return self.vehicle.msgs.setdefault(kind, [])
+        return self.link.messages(kind)
 
     def last(self, kind: str):
-        m = self.vehicle.msgs.get(kind)
-        return m[-1] if m else None
+        return self.link.last(kind)
 
     def send(self, fn: Callable[..., None], *args) -> None:
         """Call a ``mav.*_send`` function of the link under the lock (e.g. ``l.send(l.mav.x_send, ...)``)."""
-        with self.lock:
-            fn(*args)
+        self.link.send(fn, *args)
 
     @property
     def mav(self):
-        return self.vehicle.m.mav
+        return self.link.mav
 
     # --- waiting -------------------------------------------------------------------------------
     def wait(self, pred: Callable[[], object], sim_timeout_s: float, what: str):
         """Poll ``pred()`` until it returns something truthy (returned); fails after
-        ``sim_timeout_s`` of sim time or at the harness' wall deadline."""
+        ``sim_timeout_s`` of sim time or at the wall deadline."""
         t_end = self.sim_s + sim_timeout_s
         while True:
             r = pred()
             if r:
                 return r
-            if self.vehicle.proc.poll() is not None:
+            if not self.sim.process.alive():
                 raise AssertionError(f"vehicle exited while waiting for {what}\n{self.errors()}")
             if self.sim_s > t_end:
                 raise AssertionError(f"{what}: not within {sim_timeout_s} s of sim time\n{self.errors()}")
-            if time.monotonic() > self.vehicle.deadline:
+            if time.monotonic() > self.deadline:
                 raise AssertionError(f"{what}: wall-clock safety timeout\n{self.errors()}")
             time.sleep(0.01)
 
@@ -193,10 +176,7 @@ class SideLink:
         if self._stopped:
             return self._header, self.truth
         self._stopped = True
-        self._stop.set()
-        self._thread.join(5.0)
-        self._header, self.truth = self.vehicle.stop()
-        self.vehicle.stderr.close()
+        self._header, self.truth = self.sim.stop(timeout_s=20.0)
         return self._header, self.truth
 
 
@@ -225,8 +205,8 @@ class MavProxy:
         env = dict(os.environ, HOME=str(workdir), PYTHONUNBUFFERED="1")
         self.argv = [exe, "--master", f"tcp:127.0.0.1:{port}", "--no-state",
                      "--state-basedir", str(workdir), *extra_args]
-        self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=workdir, env=env)
+        self.proc = start_child(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=workdir, env=env)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, name="mavproxy-stdout", daemon=True)
         self._reader.start()
@@ -276,15 +256,7 @@ class MavProxy:
                 p.stdin.close()
             except OSError:
                 pass
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                p.terminate()
-                try:
-                    p.wait(5.0)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(5.0)
+        stop_popen(p, grace_s=timeout_s)
         self._reader.join(2.0)
         if p.stdout is not None:
             p.stdout.close()

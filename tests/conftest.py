@@ -8,108 +8,67 @@
     summary = run.stop()                      # 'stop' on the control port; the JSON summary
     header, records = load_truth(run.truth_path)
 
-Each SITL gets a free instance number from 20..60 (both its HIL port 4560+N and its control
-port 4660+N are checked free, and a SITL that still fails to bind is restarted on the next
-number), so the tests never meet a developer's SITL on 0..9 nor each other. Logs go to a
-temporary directory, the working directory is temporary too (nothing lands in the repo). At
-teardown every SITL still running is asked to stop, then terminated, then killed.
+Each SITL gets a free instance number from 20..60 from the public harness' allocator
+(:func:`autopilot.harness.launch.free_instances`: its ports checked free and the number
+reserved against parallel runs; a SITL that still fails to bind is restarted on the next
+number), so the tests never meet a developer's SITL on 0..9 nor each other. The processes are
+started with :func:`autopilot.harness.launch.start_child` (they die with the test run, even a
+killed one). Logs go to a temporary directory, the working directory is temporary too
+(nothing lands in the repo). At teardown every SITL still running is asked to stop, then
+terminated, then killed.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-import shutil
-import socket
 import subprocess
-import sys
-import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
-from tests.hil_client import control_command, control_status
+from autopilot.harness.children import DrainedChild, console_script
+from autopilot.harness.launch import control_port, free_instances, hil_port, release_instance
+from autopilot.harness.sitl_control import control_command, control_status
 
 INSTANCE_RANGE = range(20, 61)
-_instances = itertools.cycle(INSTANCE_RANGE)
-_instances_lock = threading.Lock()
 
 
 def sitl_command() -> list[str]:
     """The ``xcell-sitl`` console script of this interpreter's environment."""
-    exe = Path(sys.executable).with_name("xcell-sitl")
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("xcell-sitl")
-    return [found] if found else [sys.executable, "-m", "sitl.cli.sitl"]
+    return console_script("xcell-sitl", "sitl.cli.sitl")
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance() -> int:
-    """The next instance number in 20..60 whose HIL and control ports are both free."""
-    with _instances_lock:
-        for _ in range(len(INSTANCE_RANGE)):
-            n = next(_instances)
-            if _port_free(4560 + n) and _port_free(4660 + n):
-                return n
-    raise RuntimeError("no free SITL instance number in 20..60")
+def free_instance(exclude: tuple[int, ...] = ()) -> int:
+    """An instance number in 20..60 whose ports are free, reserved until :func:`release_instance`."""
+    return free_instances(1, start=INSTANCE_RANGE.start, stop=INSTANCE_RANGE.stop - 1, exclude=exclude)[0]
 
 
 class SitlRun:
-    """One ``xcell-sitl`` subprocess with its stdout/stderr collected by reader threads."""
+    """One ``xcell-sitl`` subprocess (a :class:`~autopilot.harness.children.DrainedChild`)."""
 
     READY = "X-Cell SITL instance"
 
     def __init__(self, instance: int, args: list[str], log_dir: Path, cwd: Path) -> None:
         self.instance = instance
-        self.hil_port = 4560 + instance
-        self.control_port = 4660 + instance
+        self.hil_port = hil_port(instance)
+        self.control_port = control_port(instance)
         self.log_dir = log_dir
         self.argv = [*sitl_command(), "--instance", str(instance), "--log-dir", str(log_dir), *args]
-        self.stdout_lines: list[str] = []
-        self.stderr_lines: list[str] = []
-        self._cond = threading.Condition()
-        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, cwd=cwd, bufsize=1)
-        self._threads = [threading.Thread(target=self._read, args=(self.proc.stdout, self.stdout_lines),
-                                          daemon=True),
-                         threading.Thread(target=self._read, args=(self.proc.stderr, self.stderr_lines),
-                                          daemon=True)]
-        for t in self._threads:
-            t.start()
+        self.child = DrainedChild(self.argv, cwd=cwd)
+        self.proc = self.child.proc
+        self.stdout_lines = self.child.stdout
+        self.stderr_lines = self.child.stderr
         self.summary: dict | None = None
-
-    def _read(self, stream, sink: list[str]) -> None:
-        for line in stream:
-            with self._cond:
-                sink.append(line.rstrip("\n"))
-                self._cond.notify_all()
-        with self._cond:
-            self._cond.notify_all()
 
     # --- waiting ------------------------------------------------------------------------------
     def wait_stderr(self, text: str, timeout_s: float = 10.0, start: int = 0) -> str:
         """The first stderr line (from line index ``start``) containing ``text``."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                for line in self.stderr_lines[start:]:
-                    if text in line:
-                        return line
-                left = deadline - time.monotonic()
-                if left <= 0 or (self.proc.poll() is not None and not any(t.is_alive() for t in self._threads)):
-                    raise TimeoutError(f"no stderr line with {text!r}; stderr so far:\n{self.stderr_text}")
-                self._cond.wait(min(left, 0.1))
+        line = self.child.wait_stderr(text, timeout_s, start)
+        if line is None:
+            raise TimeoutError(f"no stderr line with {text!r}; stderr so far:\n{self.stderr_text}")
+        return line
 
     def wait_ready(self, timeout_s: float = 30.0) -> bool:
         """True once the SITL has bound its ports; False if it exited before."""
@@ -123,13 +82,11 @@ class SitlRun:
 
     @property
     def stderr_text(self) -> str:
-        with self._cond:
-            return "\n".join(self.stderr_lines)
+        return self.child.stderr_text
 
     @property
     def stdout_text(self) -> str:
-        with self._cond:
-            return "\n".join(self.stdout_lines)
+        return self.child.stdout_text
 
     # --- control socket -----------------------------------------------------------------------
     def command(self, text: str, timeout_s: float = 3.0) -> str:
@@ -139,9 +96,9 @@ class SitlRun:
         return control_status(self.instance, timeout_s)
 
     def wait_exit(self, timeout_s: float = 15.0) -> int:
-        rc = self.proc.wait(timeout_s)
-        for t in self._threads:
-            t.join(5.0)
+        rc = self.child.wait_exit(timeout_s)
+        if rc is None:
+            raise subprocess.TimeoutExpired(self.argv, timeout_s)
         return rc
 
     def stop(self, timeout_s: float = 15.0) -> dict:
@@ -149,6 +106,7 @@ class SitlRun:
         if self.proc.poll() is None:
             self.command("stop")
         rc = self.wait_exit(timeout_s)
+        release_instance(self.instance)
         assert rc == 0, f"xcell-sitl exited with {rc}:\n{self.stderr_text}"
         self.summary = json.loads(self.stdout_lines[-1])
         return self.summary
@@ -163,25 +121,15 @@ class SitlRun:
 
     def kill(self) -> None:
         """Stop the process whatever state it is in (stop command, SIGTERM, SIGKILL)."""
-        p = self.proc
-        if p.poll() is None:
+        stopping = False
+        if self.proc.poll() is None:
             try:
                 self.command("stop", timeout_s=1.0)
-                p.wait(3.0)
-            except (TimeoutError, OSError, subprocess.TimeoutExpired):
+                stopping = True
+            except (TimeoutError, OSError):
                 pass
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(3.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
-        for t in self._threads:
-            t.join(2.0)
-        for s in (p.stdout, p.stderr):
-            if s is not None:
-                s.close()
+        self.child.kill(grace_s=3.0 if stopping else 0.0, term_s=3.0)
+        release_instance(self.instance)
 
 
 def _factory(tmp_dir: Path):
@@ -194,13 +142,15 @@ def _factory(tmp_dir: Path):
         k = next(counter)
         logs = Path(log_dir) if log_dir is not None else tmp_dir / f"sitl-logs-{k}"
         logs.mkdir(parents=True, exist_ok=True)
+        failed: list[int] = []  # numbers another process bound meanwhile
         for _ in range(attempts):
-            run = SitlRun(free_instance(), ["--speedup", f"{speedup:g}", "--seed", str(seed), *args],
+            run = SitlRun(free_instance(tuple(failed)), ["--speedup", f"{speedup:g}", "--seed", str(seed), *args],
                           logs, tmp_dir)
             runs.append(run)
             if run.wait_ready():
                 return run
             run.kill()
+            failed.append(run.instance)
             if "cannot bind" not in run.stderr_text:
                 raise RuntimeError(f"xcell-sitl did not start ({run.proc.returncode}):\n{run.stderr_text}")
         raise RuntimeError("xcell-sitl could not bind a free instance")
@@ -240,12 +190,15 @@ def run_sitl_cli_many():
     def run(cases: dict[str, list[str]], cwd: Path, timeout_s: float = 30.0,
             parallel: int = 4) -> dict[str, subprocess.CompletedProcess]:
         def one(args: list[str]) -> subprocess.CompletedProcess:
-            argv = [*sitl_command(), "--instance", str(free_instance()), *args]
+            n = free_instance()
+            argv = [*sitl_command(), "--instance", str(n), *args]
             try:
                 return subprocess.run(argv, stdin=subprocess.DEVNULL, capture_output=True, text=True,
                                       timeout=timeout_s, cwd=cwd)
             except subprocess.TimeoutExpired as exc:  # subprocess.run has killed it
                 return subprocess.CompletedProcess(argv, None, exc.stdout or "", exc.stderr or "")
+            finally:
+                release_instance(n)
 
         with ThreadPoolExecutor(parallel) as pool:
             futures = {name: pool.submit(one, args) for name, args in cases.items()}

@@ -9,17 +9,18 @@ control command or stay silent); the next :meth:`~LockstepClient.fly` answers it
 SITL resends a sample the client has already answered (the answer was lost), the client sends
 its last answer again, so a lost datagram does not hang the pair.
 
-:func:`control_command` talks to the SITL's text control socket (UDP 4660 + N).
+:func:`control_command` / :func:`control_status` (the SITL's text control socket, UDP 4660 + N)
+are the public harness' (:mod:`autopilot.harness.sitl_control`), re-exported here.
 """
 
 from __future__ import annotations
 
-import json
 import select
 import socket
 import time
 from collections.abc import Callable
 
+from autopilot.harness.sitl_control import control_command, control_status
 from sitl.common.hil.codec import (
     HilGpsFix,
     HilSensorSample,
@@ -28,7 +29,7 @@ from sitl.common.hil.codec import (
     autopilot_encoder,
 )
 
-CONTROL_BASE_PORT = 4660
+__all__ = ["PARKED_CONTROLS", "LockstepClient", "control_command", "control_status"]
 
 #: rotor stopped: cyclic and pedal centred, collective at its minimum, engine off
 PARKED_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
@@ -139,30 +140,3 @@ class LockstepClient:
 
     def close(self) -> None:
         self.sock.close()
-
-
-def control_command(instance: int, text: str, timeout_s: float = 3.0, host: str = "127.0.0.1",
-                    port: int | None = None) -> str:
-    """Send one command to the SITL's control socket (UDP 4660 + N) and return its reply.
-    ``status`` is sent again every 0.5 s until answered; other commands (not idempotent:
-    ``fault``) are sent once."""
-    addr = (host, CONTROL_BASE_PORT + instance if port is None else port)
-    repeat = text.strip() == "status"
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        deadline = time.monotonic() + timeout_s
-        s.sendto(text.encode(), addr)
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"no reply to {text!r} from {addr}")
-            r, _, _ = select.select([s], [], [], min(0.5, left) if repeat else left)
-            if r:
-                return s.recvfrom(65536)[0].decode("utf-8", "replace")
-            if repeat:
-                s.sendto(text.encode(), addr)
-
-
-def control_status(instance: int, timeout_s: float = 3.0, port: int | None = None) -> dict:
-    """The SITL's ``status`` reply, parsed."""
-    return json.loads(control_command(instance, "status", timeout_s, port=port))

@@ -124,17 +124,15 @@ def test_arm_throttle_takeoff_rtl_and_land_fly_the_vehicle(session):
     mp.expect(link, r"COMPONENT_ARM_DISARM: ACCEPTED", mark)
     link.wait(link.armed, 5.0, "armed in HEARTBEAT")
     mp.expect(link, r"\bARMED\b", mark)
-    # the rotor runs up for ~10 s of sim time: MAVProxy's takeoff is refused until then
-    t_arm = link.sim_s
-    while True:
-        mark = mp.send("takeoff 10")
-        ack = mp.expect(link, r"NAV_TAKEOFF: (\w+)", mark).group(1)
-        if ack == "IN_PROGRESS":  # accepted: progress updates, the final ACK at the height
-            break
-        assert ack == "TEMPORARILY_REJECTED", mp.output(mark)
-        assert link.sim_s - t_arm < 30.0, "takeoff still refused 30 s after arming\n" + mp.output()
-        link.wait_sim(1.0)
-    link.wait(lambda: link.position_ned()[2] < z_ground - 9.5, 40.0, "10 m above the take-off point")
+    # "takeoff 10" at once, while the rotor runs up (~10 s of sim time): accepted, IN_PROGRESS
+    # until the rotor is at speed and the climb done, then the final ACK at the height
+    mark = mp.send("takeoff 10")
+    ack = mp.expect(link, r"NAV_TAKEOFF: (\w+)", mark).group(1)
+    assert ack == "IN_PROGRESS", mp.output(mark)
+    # the vehicle took it during the run-up (its STATUSTEXT says the climb waits for the rotor)
+    link.wait(lambda: any("when the rotor is at speed" in m.text for m in link.msgs("STATUSTEXT")), 5.0,
+              "the take-off accepted during the rotor run-up")
+    link.wait(lambda: link.position_ned()[2] < z_ground - 9.5, 60.0, "10 m above the take-off point")
     mp.expect(link, r"Takeoff complete", mark)
     mp.expect(link, r"NAV_TAKEOFF: ACCEPTED", mark)
     assert not mp.find(r"NAV_TAKEOFF: (?!IN_PROGRESS|ACCEPTED)", mark), mp.output(mark)

@@ -115,8 +115,8 @@ class Client:
         await self.until(lambda: self.link.sim_s >= t, dt_s + 2.0, "sim time")
 
     async def retry(self, call, what: str, sim_timeout_s: float = 30.0) -> None:
-        """``await call()`` once a sim second until it succeeds (arming waits for the EKF, the
-        take-off for the rotor run-up: the vehicle refuses both until then)."""
+        """``await call()`` once a sim second until it succeeds (arming waits for the EKF: the
+        vehicle refuses it until then)."""
         t_end = self.link.sim_s + sim_timeout_s
         while True:
             try:
@@ -138,9 +138,9 @@ class Client:
         await self.retry(self.action.arm, "arm")
         await self.until(lambda: self.latest("armed"), 5.0, "armed telemetry")
         await self.action.set_takeoff_altitude(alt_m)
-        # takeoff() returns with the final COMMAND_ACK, sent once the vehicle holds at the altitude
-        # (IN_PROGRESS ACKs with progress before that keep MAVSDK waiting)
-        await self.retry(self.action.takeoff, "takeoff")
+        # takeoff() at once, during the rotor run-up: it returns with the final COMMAND_ACK, sent
+        # once the vehicle holds at the altitude (IN_PROGRESS ACKs before that keep MAVSDK waiting)
+        await self.action.takeoff()
         await self.until(lambda: (p := self.latest("position")) is not None and p.relative_altitude_m > alt_m - 0.5,
                          2.0, "take-off altitude when takeoff() returned")
 

@@ -1,7 +1,8 @@
 """Process level: NAV_TAKEOFF and NAV_LAND over pymavlink follow the MAVLink command protocol.
 
-One real vehicle (xcell-sitl + xcell-autopilot, lockstep, ``--speedup 0``): NAV_TAKEOFF is
-answered IN_PROGRESS at once, then IN_PROGRESS with rising progress while it climbs, then one
+One real vehicle (xcell-sitl + xcell-autopilot, lockstep, ``--speedup 0``): NAV_TAKEOFF sent at
+once after arming, during the rotor run-up, is answered IN_PROGRESS 0 at once and every 0.5 s
+of sim time until the rotor is at speed, then IN_PROGRESS with rising progress while it climbs, then one
 ACCEPTED once it holds at the altitude; an identical retry during the climb is answered
 IN_PROGRESS (not restarted, not refused as "already flying").  NAV_LAND likewise: IN_PROGRESS,
 the descended fraction, one ACCEPTED after touchdown and the auto-disarm.
@@ -53,10 +54,11 @@ def test_takeoff_and_land_report_progress_and_a_final_accepted(tmp_path):
             v.wait_sim(v.sim_s + 1.0)
         z_ground = v.local_position()[2]
         t_arm = v.sim_s
-        while (r := v.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT_M)) != IN_PROGRESS:
-            assert r == MAV.MAV_RESULT_TEMPORARILY_REJECTED, r  # the rotor run-up
-            assert v.sim_s - t_arm < 30, "take-off refused\n" + v.errors()
-            v.wait_sim(v.sim_s + 1.0)
+        # at once, during the rotor run-up (as MAVSDK's arm(); takeoff() does): accepted, IN_PROGRESS 0
+        n0 = len(v.msgs.get("COMMAND_ACK", []))
+        assert v.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT_M) == IN_PROGRESS
+        first = next(m for m in v.msgs["COMMAND_ACK"][n0:] if m.command == MAV.MAV_CMD_NAV_TAKEOFF)
+        assert first.progress == 0 and v.sim_s - t_arm < 1.0, (first, v.sim_s - t_arm)
         retried = []
 
         def retry_once(got) -> None:  # half-way up, the client "lost" an ACK and resends
@@ -71,6 +73,15 @@ def test_takeoff_and_land_report_progress_and_a_final_accepted(tmp_path):
         assert retried, "never half-way up"
         updates = up[:-1]
         assert all(m.result == IN_PROGRESS for _, _, m in updates)
+        # the run-up (SPOOL_TIME 8 s + 2 s settle): progress 0 every 0.5 s of sim time, still on the ground
+        runup = [(t, z, m) for t, z, m in updates if t < t_arm + 8.0]
+        assert len(runup) >= 12, [(round(t - t_arm, 2), m.progress) for t, _, m in updates]
+        assert all(m.progress == 0 and abs(z - z_ground) < 0.2 for _, z, m in runup), runup
+        gaps = [b[0] - a[0] for a, b in zip(runup, runup[1:])]
+        assert all(0.3 < g < 0.8 for g in gaps), gaps
+        # the climb starts when the rotor is at speed
+        lift = next(t for t, z, _ in up if z_ground - z > 0.5)
+        assert lift - t_arm > 9.5, lift - t_arm
         assert len(updates) >= 4, [(round(t, 2), m.progress) for t, _, m in updates]
         progress = [m.progress for _, _, m in updates]
         assert progress == sorted(progress) and progress[-1] - progress[0] >= 40, progress

@@ -1,26 +1,40 @@
-"""Process-level harness: a real `xcell-sitl` + `xcell-autopilot` pair and a pymavlink client.
+"""The project's process tests' view of a vehicle, on the public harness (:mod:`autopilot.harness`).
 
-Everything waits on SIM time (the autopilot's time_boot_ms), with wall-clock timeouts only as
-a safety net, like ArduPilot's autotest. The truth log is read after the SITL has stopped.
+:class:`Vehicle` starts ``xcell-vehicle`` through :class:`autopilot.harness.vehicle.SimVehicle`
+(process group, PDEATHSIG, logs in ``tmp_path/logs``, state in ``tmp_path/state``) and keeps the
+small message-level API the older tests are written against: ``pump()`` one message,
+``wait_sim(t)`` to an ABSOLUTE sim time, ``wait_until(pred(msg), sim_timeout_s)``,
+``command()`` returning the MAV_RESULT, ``msgs`` (type -> the messages kept). Everything waits
+on SIM time (the autopilot's time_boot_ms), with a wall-clock deadline as a safety net, like
+ArduPilot's autotest. New tests should use :class:`~autopilot.harness.vehicle.SimVehicle` or the
+``xcell_vehicle`` fixture directly.
 """
 
 from __future__ import annotations
 
-import glob
 import math
-import os
-import signal
-import subprocess
-import sys
 import time
 
-from pymavlink import mavutil
-
+from autopilot.harness.link import MAV
+from autopilot.harness.vehicle import SimVehicle
 from sitl.common.geodesy import LocalFrame
-from sitl.truthlog import load_truth
 from sitl.world.airframe import DEFAULT_HOME
 
-MAV = mavutil.mavlink
+#: streams the tests read, at modest rates (as a ground station asks for them)
+RATES = {"LOCAL_POSITION_NED": 20.0, "ATTITUDE": 20.0, "GLOBAL_POSITION_INT": 20.0}
+
+
+class _StderrFile:
+    """``v.stderr.name``: the vehicle's stderr log (both children write there)."""
+
+    def __init__(self, path: str) -> None:
+        self.name = path
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 class Vehicle:
@@ -30,63 +44,44 @@ class Vehicle:
                  scenario: str | None = None, wall_timeout_s: float = 240.0) -> None:
         self.instance = instance
         self.dir = str(tmp_path)
-        self.log_dir = os.path.join(self.dir, "logs")
-        self.state_dir = os.path.join(self.dir, "state")
-        self.stderr = open(os.path.join(self.dir, f"vehicle-{instance}.err"), "w")  # noqa: SIM115 (closed in __exit__)
-        cmd = [sys.executable, "-m", "autopilot.cli.vehicle", "--instance", str(instance),
-               "--speedup", str(speedup), "--seed", str(seed), "--log-dir", self.log_dir,
-               "--state-dir", self.state_dir]
-        if scenario:
-            path = os.path.join(self.dir, "scenario.toml")
-            with open(path, "w") as f:
-                f.write(scenario)
-            cmd += ["--scenario", path]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.stderr)
         self.deadline = time.monotonic() + wall_timeout_s
+        self.sim = SimVehicle.start(self.dir, instance=instance, speedup=speedup, seed=seed,
+                                    scenario_text=scenario, connect=False)
+        self.proc = self.sim.process.proc
+        self.stderr = _StderrFile(self.sim.process.stderr_path)
+        self.log_dir = self.sim.log_dir
         self.m = None
-        self.sim_s = 0.0
-        self.msgs: dict[str, list] = {}
-        self.keep = {"LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT",
-                     "STATUSTEXT", "COMMAND_ACK", "HOME_POSITION", "EXTENDED_SYS_STATE"}
-        self._connect()
+        self._gcs_hb_t = 0.0  # sim time of the last GCS heartbeat sent (pump sends one a second)
+        try:
+            link = self.sim.connect(wall_timeout_s=max(5.0, self.deadline - time.monotonic()), rates=RATES)
+        except BaseException:
+            self.sim.stop()
+            raise
+        link._gcs_heartbeat = False  # pump() sends them (a subclass may silence them)
+        link.max_history = 1 << 40  # tests index msgs[kind][n:] with counts taken earlier
+        self.link = link
+        self.m = link.mavlink
+        self.msgs = link.history
+        self.keep = link.keep
 
-    def _connect(self) -> None:
-        port = 5760 + 10 * self.instance
-        while time.monotonic() < self.deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"vehicle exited with {self.proc.returncode}: {self.errors()}")
-            try:
-                self.m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", autoreconnect=False)
-                break
-            except OSError:
-                time.sleep(0.3)
-        hb = self.m.wait_heartbeat(timeout=30)
-        if hb is None:
-            raise RuntimeError("no HEARTBEAT")
-        # the GCS heartbeat the vehicle expects from a ground station
-        self._gcs_hb_t = 0.0
-        # ask for what the tests read, at modest rates (as a ground station does)
-        for msg_id, hz in ((MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20), (MAV.MAVLINK_MSG_ID_ATTITUDE, 20),
-                           (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20)):
-            self.m.mav.command_long_send(self.m.target_system, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                         0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+    @property
+    def sim_s(self) -> float:
+        return self.link.sim_s
+
+    @property
+    def sysid(self) -> int:
+        return self.sim.sysid
+
+    @property
+    def tcp_port(self) -> int:
+        return self.sim.process.tcp_port
 
     def errors(self) -> str:
-        self.stderr.flush()
-        with open(self.stderr.name) as f:
-            return f.read()[-3000:]
+        return self.sim.process.stderr_tail(3000)
 
     # --- message pump ----------------------------------------------------------------------
     def pump(self, timeout: float = 0.2):
         msg = self.m.recv_match(blocking=True, timeout=timeout)
-        if msg is None:
-            return None
-        t = msg.get_type()
-        if hasattr(msg, "time_boot_ms") and t in ("ATTITUDE", "LOCAL_POSITION_NED",
-                                                   "GLOBAL_POSITION_INT", "SYSTEM_TIME"):
-            self.sim_s = max(self.sim_s, msg.time_boot_ms * 1e-3)
-        if t in self.keep:
-            self.msgs.setdefault(t, []).append(msg)
         if self.sim_s - self._gcs_hb_t > 1.0:
             self._gcs_hb_t = self.sim_s
             self.m.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -134,17 +129,15 @@ class Vehicle:
         return bool(hb and hb[-1].base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def goto_local(self, n: float, e: float, d: float, yaw: float | None = None) -> None:
-        mask = 0b0000_1111_1111_1000 if yaw is None else 0b0000_1011_1111_1000
-        self.m.mav.set_position_target_local_ned_send(
-            0, self.m.target_system, self.m.target_component, MAV.MAV_FRAME_LOCAL_NED, mask,
-            n, e, d, 0, 0, 0, 0, 0, 0, yaw or 0.0, 0)
+        self.link.goto_local(n, e, d, yaw)
 
     def local_position(self):
         lp = self.msgs.get("LOCAL_POSITION_NED")
         return (lp[-1].x, lp[-1].y, lp[-1].z) if lp else None
 
     def take_off(self, alt_m: float = 10.0) -> None:
-        """GUIDED, arm, wait for the rotor run-up, take off, wait until at height."""
+        """GUIDED, arm, take off at once (accepted during the rotor run-up), wait until at height
+        and for the final ACCEPTED."""
         assert self.set_mode("GUIDED") == 0
         self.wait_until(lambda m: m.get_type() == "SYS_STATUS"
                         and m.onboard_control_sensors_health & MAV.MAV_SYS_STATUS_AHRS, 30, "AHRS")
@@ -152,15 +145,10 @@ class Vehicle:
         while self.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:
             self.wait_sim(self.sim_s + 1.0)
             assert self.sim_s - t0 < 30, "arming refused for 30 s\n" + self.errors()
-        t_arm = self.sim_s
         z_ground = self.local_position()[2]
-        while True:
-            r = self.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
-            if r == MAV.MAV_RESULT_IN_PROGRESS:  # accepted; the final ACCEPTED comes at the height
-                break
-            assert self.sim_s - t_arm < 30, f"takeoff refused ({r})\n" + self.errors()
-            self.wait_sim(self.sim_s + 1.0)
         n_acks = len(self.msgs.get("COMMAND_ACK", []))
+        r = self.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
+        assert r == MAV.MAV_RESULT_IN_PROGRESS, f"takeoff answered {r}\n" + self.errors()
         self.wait_until(lambda m: m.get_type() == "LOCAL_POSITION_NED"
                         and m.z < z_ground - (alt_m - 0.5), 60, "take-off height")
 
@@ -176,25 +164,14 @@ class Vehicle:
     # --- truth ---------------------------------------------------------------------------
     def stop(self):
         """Stop both processes; returns (header, truth array)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.m is not None:
-            self.m.close()
-            self.m = None
-        files = sorted(glob.glob(os.path.join(self.log_dir, f"sitl-{self.instance}-*.truth")))
-        return load_truth(files[-1]) if files else (None, None)
+        self.m = None
+        return self.sim.stop(timeout_s=20.0)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.stop()
-        self.stderr.close()
 
 
 def home_frame() -> LocalFrame:

@@ -3,6 +3,12 @@
     xcell-mission upload FILE   [--connect URL] [--instance N] [--type T] [--timeout S] ...
     xcell-mission download FILE [--connect URL] [--instance N] [--type T] ...
     xcell-mission clear         [--connect URL] [--instance N] [--type T] ...
+    xcell-mission run FILE      [--instance N] [--speedup S] [--seed K] [--scenario FILE]
+                                [--connect URL] [--report DIR] [--timeout-sim S]
+
+``run`` starts a SITL vehicle (or uses the one at ``--connect``), uploads FILE, flies it in
+AUTO to the end and writes a report (:mod:`autopilot.harness.mission_run`; exit 0 completed,
+1 not completed, 2 bad input).
 
 FILE is a QGroundControl ``.plan`` (mission, geofence and rally points) or a ``QGC WPL 110``
 waypoint file (one list; MAVProxy and Mission Planner write these), read and written by
@@ -469,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--retry-interval", type=float, default=1.0, metavar="S",
                         help="seconds to wait for an answer before re-sending (default 1)")
     common.add_argument("--quiet", "-q", action="store_true", help="print errors only")
-    sub = ap.add_subparsers(dest="command", metavar="{upload,download,clear}")
+    sub = ap.add_subparsers(dest="command", metavar="{upload,download,clear,run}")
     sub.required = True
     for name, text in (("upload", "send FILE (.plan or QGC WPL 110) to the vehicle"),
                        ("download", "save the vehicle's lists to FILE (.plan or QGC WPL 110)")):
@@ -478,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("clear", parents=[common], help="clear the vehicle's list(s) "
                    "(default: the mission)", description="clear the vehicle's list(s) "
                    "(--type, default mission)")
+    from autopilot.harness.mission_run import add_parser as add_run_parser
+
+    add_run_parser(sub, [])
     return ap
 
 
@@ -548,6 +557,10 @@ def main(argv: list[str] | None = None) -> int:
         except SystemExit as exc:  # --help
             return int(exc.code or 0) if isinstance(exc.code, int) else EXIT_USAGE
         quiet = args.quiet
+        if args.command == "run":
+            from autopilot.harness.mission_run import main_run
+
+            return main_run(args)
 
         def out(text: str) -> None:
             if not quiet:

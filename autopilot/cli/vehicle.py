@@ -2,10 +2,17 @@
 
     xcell-vehicle --instance N [--speedup S] [--seed K] [--scenario FILE] [--free-run]
                   [--mavlink URL ...] [--state-dir DIR] [--log-dir DIR] [--duration T]
+                  [--autopilot-arg=ARG ...] [--sitl-arg=ARG ...]
+                  [--zenoh-connect EP ...] [--zenoh-listen EP ...] [--zenoh-mode M]
+                  [--fleet-sync HZ] [--fleet-timeout S] [--fleet-origin LAT,LON,ALT]
 
 Starts ``xcell-sitl`` and ``xcell-autopilot`` for instance N, forwards the scenario, seed and
 speed-up to the SITL, and stops both on Ctrl-C, SIGTERM or when either exits, leaving no
 process behind. Exit status: that of the first child to fail, else 0.
+
+``--autopilot-arg=ARG`` / ``--sitl-arg=ARG`` (repeatable; write them with ``=`` when ARG starts
+with ``-``) pass ARG on to xcell-autopilot / xcell-sitl unchanged, in order. The Zenoh and
+fleet-clock options are taken directly as well (checked here, passed to the autopilot).
 """
 
 from __future__ import annotations
@@ -16,6 +23,8 @@ import signal
 import subprocess
 import sys
 import time
+
+from autopilot.cli.autopilot import add_fleet_arguments, fleet_settings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,7 +39,27 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mavlink", action="append", default=[])
     ap.add_argument("--state-dir", default=os.path.join("var", "state"))
     ap.add_argument("--log-dir", default=os.path.join("var", "logs"))
+    ap.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
+                    help="argument passed to xcell-autopilot (repeatable; --autopilot-arg=--flag)")
+    ap.add_argument("--sitl-arg", action="append", default=[], metavar="ARG",
+                    help="argument passed to xcell-sitl (repeatable; --sitl-arg=--flag)")
+    add_fleet_arguments(ap)
     return ap
+
+
+def fleet_passthrough(args) -> list[str]:
+    """The Zenoh and fleet-clock options given to xcell-vehicle, as xcell-autopilot arguments."""
+    out: list[str] = []
+    for ep in args.zenoh_connect:
+        out += ["--zenoh-connect", ep]
+    for ep in args.zenoh_listen:
+        out += ["--zenoh-listen", ep]
+    for flag, value in (("--zenoh-mode", args.zenoh_mode), ("--fleet-sync", args.fleet_sync),
+                        ("--fleet-timeout", args.fleet_timeout),
+                        ("--fleet-origin", args.fleet_origin)):
+        if value is not None:
+            out += [flag, value if isinstance(value, str) else f"{value:g}"]
+    return out
 
 
 def child_commands(args) -> tuple[list[str], list[str]]:
@@ -45,15 +74,22 @@ def child_commands(args) -> tuple[list[str], list[str]]:
         sitl += ["--home", args.home]
     if args.duration is not None:
         sitl += ["--duration", str(args.duration)]
+    sitl += args.sitl_arg
     ap = [py, "-m", "autopilot.cli.autopilot", "--instance", str(args.instance),
           "--state-dir", args.state_dir, "--log-dir", args.log_dir]
     for url in args.mavlink:
         ap += ["--mavlink", url]
+    ap += fleet_passthrough(args) + args.autopilot_arg
     return sitl, ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        fleet_settings(args)  # bad Zenoh / fleet options: exit 2 before anything starts
+    except ValueError as exc:
+        parser.error(str(exc))
     sitl_cmd, ap_cmd = child_commands(args)
     stop = {"now": False}
 

@@ -61,15 +61,36 @@ class Controller:
         self.saturated = [False] * 4
         self.redesign(schedule)
 
-    def redesign(self, schedule: Sequence[GainPoint]) -> None:
-        """Use a new gain schedule from now on (integrators and rotor estimates are kept)."""
+    def redesign(self, schedule: Sequence[GainPoint], bumpless: bool = False) -> float:
+        """Use a new gain schedule from now on (integrators and rotor estimates are kept).
+
+        ``bumpless``: re-initialise the integrators so that the command for the last error
+        state is unchanged (``K_i' z' = K_i z + (K - K') e + (d0' - d0)``, least squares, within
+        the integrator bounds). Returns the command step the swap leaves (rad, largest
+        channel): 0 up to rounding unless an integrator bound or a singular ``K_i'`` prevents it."""
+        e = getattr(self, "last_e", None)
+        old = None
+        if bumpless and e is not None and getattr(self, "_K", None) is not None:
+            old = (np.array(self._K), np.array(self._Ki), np.array(self._d0), self._last_speed)
         self.schedule = sorted(schedule, key=lambda g: g.speed_m_s)
         self._speeds = np.array([g.speed_m_s for g in self.schedule])
         self._cache_key = None
         self._point = None
-        self._select(0.0)
+        self._select(0.0 if old is None else old[3])
         if self.a1_hat == 0.0 and self.b1_hat == 0.0:
             self.a1_hat, self.b1_hat = float(self._x0[9]), float(self._x0[10])
+        if old is None:
+            return 0.0
+        k0, ki0, d00, _ = old
+        ev = np.array(e)
+        z = np.array(self.z)
+        u_old = d00 - k0 @ ev - ki0 @ z
+        k1, ki1, d01 = np.array(self._K), np.array(self._Ki), np.array(self._d0)
+        z_new = np.linalg.lstsq(ki1, d01 - k1 @ ev - u_old, rcond=1e-9)[0]
+        zmax = np.array(self.limits.integrator_max)
+        z_new = np.clip(z_new, -zmax, zmax)
+        self.z = [float(v) for v in z_new]
+        return float(np.max(np.abs(d01 - k1 @ ev - ki1 @ z_new - u_old)))
 
     def reset(self) -> None:
         """Zero the integrators (e.g. on the ground before take-off)."""
@@ -78,6 +99,7 @@ class Controller:
         self.a1_hat, self.b1_hat = float(self._x0[9]), float(self._x0[10])
 
     def _select(self, speed: float) -> None:
+        self._last_speed = speed
         key = round(min(max(speed, self._speeds[0]), self._speeds[-1]) / self._step)
         if key == self._cache_key:
             return
@@ -122,6 +144,7 @@ class Controller:
             wrap_pi(euler[2] - psi_ref),
             pqr[0], pqr[1], pqr[2], self.a1_hat - x0[9], self.b1_hat - x0[10],
         )
+        self.last_e = e  # the error state of this step (bumpless redesign)
         z = self.z
         lim = (self.limits.lon_rad, self.limits.lat_rad, self.limits.col_rad, self.limits.ped_rad)
         out = []

@@ -48,7 +48,8 @@ with CUSTOM_MODE_ENABLED + Copter custom mode number; base mode 128 alone = safe
 accepted as a no-op; anything else DENIED; unknown mode numbers FAILED with "No such mode"),
 DO_SET_STANDARD_MODE (POSITION_HOLD -> LOITER, ALTITUDE_HOLD -> ALT_HOLD, SAFE_RECOVERY ->
 RTL, MISSION -> AUTO, LAND -> LAND; others DENIED), NAV_TAKEOFF (altitude above home: param7
-/ z; IN_PROGRESS until at the altitude), NAV_LAND and DO_LAND_START (LAND mode; IN_PROGRESS
+/ z; IN_PROGRESS until at the altitude; accepted during the rotor run-up too, the climb
+starting when the rotor is at speed), NAV_LAND and DO_LAND_START (LAND mode; IN_PROGRESS
 until landed and disarmed), NAV_RETURN_TO_LAUNCH (a mode change: one ACK, not tracked),
 NAV_LOITER_UNLIM (-> LOITER), CONDITION_YAW,
 DO_CHANGE_SPEED (types 0/1; climb/descent speed types UNSUPPORTED; speed <= 0 FAILED),

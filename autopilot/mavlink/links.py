@@ -127,6 +127,10 @@ class Link:
         self.last_gcs_heartbeat_s: float | None = None
         #: (system id, component id) of every sender heard on this link
         self.peers: set[tuple[int, int]] = set()
+        #: MAVLink 2 signing policy (autopilot.mavlink.signing.SigningPolicy), set by the manager
+        self.signing: Any = None
+        self.sign_rejected = 0  # frames refused by signing (unsigned, bad signature, replay)
+        self.tx_suppressed = 0  # frames not sent: unsigned listener and XC_SIGN_TLM_OPEN 0
 
     # -- socket side (subclasses) ---------------------------------------------------------
     def fileno(self) -> int:
@@ -166,6 +170,8 @@ class Link:
             self.rx_errors += 1
             log.debug("link %s: parser error %r; parser reset", self.name, exc)
             self.parser = _new_parser()
+            if self.signing is not None:
+                self.signing.configure_parser(self)
             return []
         if not msgs:
             return []
@@ -174,10 +180,16 @@ class Link:
         for m in msgs:
             try:
                 if m.get_type() == "BAD_DATA":
-                    self.rx_errors += 1
+                    if self.signing is not None and getattr(m, "reason", "") == "Invalid signature":
+                        self.sign_rejected += 1
+                        self.signing.reject(self, m, now_s)
+                    else:
+                        self.rx_errors += 1
                     continue
                 if tlog is not None:
                     tlog.write(now_s, m.get_msgbuf())
+                if self.signing is not None and self.signing.screen(self, m, now_s):
+                    continue  # SETUP_SIGNING: handled by the signing policy
             except Exception:
                 self.rx_errors += 1
                 continue
@@ -191,6 +203,9 @@ class Link:
         Returns False when it could not be packed or sent (counted, never raises).
         """
         if self.closed or not self.can_send:
+            return False
+        if self.signing is not None and not self.signing.may_send(self):
+            self.tx_suppressed += 1
             return False
         enc = self.encoder
         try:
@@ -223,7 +238,8 @@ class Link:
         return {"rx_bytes": self.rx_bytes, "tx_bytes": self.tx_bytes,
                 "rx_messages": self.rx_messages, "tx_messages": self.tx_messages,
                 "rx_errors": self.rx_errors, "tx_errors": self.tx_errors,
-                "tx_dropped": self.tx_dropped}
+                "tx_dropped": self.tx_dropped, "sign_rejected": self.sign_rejected,
+                "tx_suppressed": self.tx_suppressed}
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name}{' closed' if self.closed else ''}>"
@@ -465,6 +481,11 @@ class LinkManager:
         self._names: set[str] = set()
         self._last_flush_s: float | None = None
         self.clients_refused = 0
+        #: optional ``tap(link, message)`` called for every decoded message in arrival order,
+        #: before the caller handles it (the fleet clock watches for its releases)
+        self.on_message: Callable[[Link, Any], None] | None = None
+        #: MAVLink 2 signing policy of every link (None: no signing; see :meth:`set_signing`)
+        self.signing: Any = None
 
     # -- set-up ---------------------------------------------------------------------------
     def add_url(self, url: str) -> TcpServer | UdpLink:
@@ -486,6 +507,16 @@ class LinkManager:
         log.info("MAVLink %s %s (local %s:%d)", ep.kind, ep.url, *link.local_address)
         return link
 
+    def add_link(self, factory: Callable[[str, int, int, TlogWriter | None], Link],
+                 base_name: str) -> Link:
+        """Add a link that is not one of the URL kinds (e.g. the Zenoh link): ``factory(name,
+        system_id, component_id, tlog)`` builds it under a unique name with this manager's
+        identity and tlog; it is polled like the others (it needs a ``fileno()``)."""
+        name = self._unique_name(base_name)
+        link = factory(name, self.system_id, self.component_id, self._tlog_for(name))
+        self._add_link(link)
+        return link
+
     def _unique_name(self, base: str) -> str:
         name, k = base, 1
         while name in self._names:
@@ -503,7 +534,18 @@ class LinkManager:
             log.warning("cannot open tlog for link %s: %r", name, exc)
             return None
 
+    def set_signing(self, policy: Any) -> None:
+        """Apply ``policy`` (a :class:`autopilot.mavlink.signing.SigningPolicy`) to every
+        link, present and future."""
+        self.signing = policy
+        for lk in self._links:
+            lk.signing = policy
+            policy.attach(lk)
+
     def _add_link(self, link: Link) -> None:
+        if self.signing is not None:
+            link.signing = self.signing
+            self.signing.attach(link)
         self._links.append(link)
         if self.on_open is not None:
             self.on_open(link)
@@ -552,6 +594,10 @@ class LinkManager:
                 for msg in link.parse(chunk, now_s):
                     out.append((link, msg))
         self._reap()
+        tap = self.on_message
+        if tap is not None:
+            for link, msg in out:
+                tap(link, msg)
         return out
 
     def _accept(self, server: TcpServer) -> None:
@@ -593,7 +639,11 @@ class LinkManager:
         return n
 
     def flush(self, now_s: float) -> None:
-        """Push queued TCP output; flush tlogs every ``tlog_flush_s`` of sim time."""
+        """Push queued TCP output; flush tlogs every ``tlog_flush_s`` of sim time; send the
+        signing policy's reports (STATUSTEXT on every link)."""
+        if self.signing is not None:
+            for severity, text in self.signing.tick(now_s):
+                self.broadcast(mavlink2.MAVLink_statustext_message(severity, text.encode()[:50]), now_s)
         for lk in self._links:
             if lk.wants_write():
                 lk.flush()
@@ -615,3 +665,5 @@ class LinkManager:
         for s in self.servers:
             s.close()
         self.servers = []
+        if self.signing is not None:
+            self.signing.close()

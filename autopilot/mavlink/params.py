@@ -652,8 +652,8 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
     ("XC_LQR_QI_YAW", F, 2.0, 0.0, 1000.0, "1/(rad^2 s^2)", "LQR weight on the heading "
      "integrator"),
     ("XC_LQR_R_CYC", F, 3000.0, 1.0, 1e6, "1/rad^2", "LQR weight on cyclic pitch"),
-    ("XC_LQR_R_COL", F, 300.0, 1.0, 1e6, "1/rad^2", "LQR weight on collective pitch"),
-    ("XC_LQR_R_PED", F, 50.0, 1.0, 1e6, "1/rad^2", "LQR weight on tail-rotor pitch"),
+    ("XC_LQR_R_COL", F, 1000.0, 1.0, 1e6, "1/rad^2", "LQR weight on collective pitch"),
+    ("XC_LQR_R_PED", F, 1000.0, 1.0, 1e6, "1/rad^2", "LQR weight on tail-rotor pitch"),
     ("XC_VEL_ERR_MAX", F, 3.0, 0.5, 10.0, "m/s", "Velocity error the controller acts on "
      "(bounds the attitude a velocity step asks for)"),
     ("XC_YAWRATE_MAX", F, 45.0, 5.0, 180.0, "deg/s", "Maximum commanded yaw rate"),
@@ -676,6 +676,53 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      {"reboot_required": True}),
     ("EK_MAG_DEC", F, 0.0, -180.0, 180.0, "deg", "Magnetic declination at home",
      {"reboot_required": True}),
+    # --- SYSTEMID (mode 25) excitation: ArduPilot's names (autopilot/sysid.py) ---------------
+    ("SID_AXIS", I8, 1, 1, 5, "", "Control axis SYSTEMID excites",
+     {"values": {1: "Longitudinal cyclic", 2: "Lateral cyclic", 3: "Collective", 4: "Pedal",
+                 5: "Throttle (governor setpoint)"}}),
+    ("SID_MAGNITUDE", F, 0.01, 0.0, 0.3, "rad", "Excitation amplitude in blade pitch (axis 5: "
+     "fraction of the rotor-speed setpoint); SYSTEMID refuses 0 and more than 0.1 (pedal 0.3)"),
+    ("SID_T_FADE_IN", F, 1.0, 0.0, 20.0, "s", "Fade-in time (3211/doublet: settling wait before "
+     "the waveform)"),
+    ("SID_T_REC", F, 5.0, 0.0, 255.0, "s", "Recording time at full amplitude (the 3211 needs "
+     "7 SID_T_UNIT, the doublet 2)"),
+    ("SID_T_FADE_OUT", F, 1.0, 0.0, 20.0, "s", "Fade-out time"),
+    ("SID_F_START_HZ", F, 0.5, 0.01, 100.0, "Hz", "Chirp start frequency"),
+    ("SID_F_STOP_HZ", F, 5.0, 0.01, 100.0, "Hz", "Chirp stop frequency"),
+    ("SID_WAVEFORM", I8, 0, 0, 2, "", "Excitation waveform",
+     {"values": {0: "3211", 1: "Doublet", 2: "Chirp"}}),
+    ("SID_T_UNIT", F, 0.3, 0.01, 10.0, "s", "Unit interval of the 3211 and the doublet"),
+    ("XC_SID_OPENLOOP", I8, 1, 0, 1, "", "Feedback on the excited axis during SYSTEMID: 1 the "
+     "controller's output on that axis is frozen at the start (open loop, as the thesis flew), "
+     "0 the waveform is added to the live controller output (closed loop)",
+     {"values": {0: "Closed loop", 1: "Open loop on the excited axis"}}),
+    # --- online identification (autopilot/identification_live.py) -----------------------------
+    ("XC_ID_ENABLE", I8, 1, 0, 1, "", "Online identification of the stability and control "
+     "derivatives while flying (published as NAMED_VALUE_FLOAT, Zenoh and a CSV beside the "
+     ".tlog)", {"values": {0: "Off", 1: "On"}}),
+    ("XC_ID_METHOD", I8, 2, 0, 2, "", "Online identification method (default RLS: the RBF/OLS "
+     "methods cost ~75 ms per update today, see the note of issue 10)",
+     {"values": {0: "Delta method", 1: "Modified delta method", 2: "Recursive least squares"}}),
+    ("XC_ID_WINDOW", I16, 150, 50, 150, "", "Moving window of the online identification, 50 Hz "
+     "samples (50, 100 or 150)"),
+    # --- reconfigurable control (autopilot/reconfig/) ----------------------------------------
+    ("XC_RFC_MODE", I8, 0, 0, 2, "", "Reconfigurable control: 0 fixed gains, 1 LQR redesign on "
+     "the online-estimated model (checked before each swap, bumpless), 2 NN-RFC (not available: "
+     "refused, the current mode stays); changeable in flight",
+     {"values": {0: "Fixed gains", 1: "LQR redesign", 2: "NN-RFC"}}),
+    ("XC_RFC_THRESH", F, 0.1, 0.01, 1.0, "", "Relative change of an estimated model entry that "
+     "triggers an LQR redesign in XC_RFC_MODE 1 (after a detected fault: a fifth of it)"),
+    # --- MAVLink 2 signing (autopilot/mavlink/signing.py; the key is set by SETUP_SIGNING) ----
+    ("XC_SIGN_REQUIRE", I8, 1, 0, 1, "", "With a signing key set: 1 every link rejects unsigned "
+     "and wrongly signed messages (ArduPilot's behaviour on its telemetry ports; we have no USB "
+     "port to exempt), 0 only links on which a correctly signed message has arrived do (links "
+     "of unsigned ground stations stay open). No effect without a key. Takes effect at once",
+     {"values": {0: "Links that have signed", 1: "Every link"}}),
+    ("XC_SIGN_TLM_OPEN", I8, 1, 0, 1, "", "With a signing key set: 1 telemetry still flows to "
+     "links that have sent nothing correctly signed and they may read parameters and missions "
+     "unsigned (ArduPilot: telemetry downlink unaffected), 0 such links get nothing and only "
+     "RADIO_STATUS is accepted unsigned. Takes effect at once",
+     {"values": {0: "Signed links only", 1: "Read-only open"}}),
 )
 
 

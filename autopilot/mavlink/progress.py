@@ -8,6 +8,8 @@ the commands in :data:`TRACKED_COMMANDS`, judged only from the vehicle's status 
 
 * NAV_TAKEOFF (22): accepted -> IN_PROGRESS 0; progress = height climbed / height to climb
   (from the position at acceptance to the flight core's target, ``target_position_ned_m``);
+  accepted during the rotor run-up, it stays IN_PROGRESS 0 (updates every period) until the
+  flight core sets its climb target once the rotor is at speed;
   final ACCEPTED once the vehicle reports MAV_LANDED_STATE_IN_AIR (take-off phase over, the
   flight core holding at the target) in the mode it took off in; FAILED when it disarms or
   its mode changes (the user, a failsafe) first.
@@ -203,7 +205,12 @@ class CommandProgress:
         if st.mode != op.mode:
             return FAILED, f"Takeoff failed: mode changed to {st.mode}"
         if op.target_down_m is None and st.target_position_ned_m is not None:
-            op.target_down_m = float(st.target_position_ned_m[2])
+            target_down_m = float(st.target_position_ned_m[2])
+            if op.start_down_m - target_down_m > 0.1 or st.rotor_spooled:
+                op.target_down_m = target_down_m
+            else:  # accepted during the rotor run-up: still holding on the ground, 0 % climbed
+                op.progress = 0
+                return None
         if op.target_down_m is not None:
             to_climb = op.start_down_m - op.target_down_m
             if to_climb > 0.1:

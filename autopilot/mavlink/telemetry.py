@@ -630,6 +630,13 @@ class Telemetry:
         return self.mission_current() if self.mission_current is not None else None
 
     # -- text -------------------------------------------------------------------------------
+    def named_value_floats(self, items: Iterable[tuple[str, float]], now_s: float) -> list[Any]:
+        """NAMED_VALUE_FLOAT messages (name <= 10 characters) for (name, value) pairs; the
+        online identification's derivatives and the observer's a1, b1 (identification_live)."""
+        ms = _ms(now_s)
+        return [self.mav.named_value_float_encode(ms, str(name)[:10].encode(), _f(value))
+                for name, value in items]
+
     def statustexts(self, texts: Iterable[tuple[int, str]]) -> list[Any]:
         """STATUSTEXT messages (chunked over 50 characters) for (severity, text) pairs."""
         out: list[Any] = []

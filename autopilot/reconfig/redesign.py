@@ -1,0 +1,98 @@
+"""One LQR redesign on an estimated model, checked before it may be swapped in; and the worker
+thread that runs it off the 400 Hz path. The job is a pure function of frozen inputs, so the
+same estimates give the same gains whatever the machine's speed."""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.control.design import DesignModel, GainPoint, LqrWeights, design
+from autopilot.control.margins import ActuatorModel, CheckResult, Criteria, check_design
+
+DEFAULT_CRITERIA = Criteria()
+DEFAULT_ACTUATORS = ActuatorModel()
+
+
+@dataclass(frozen=True)
+class RedesignOutcome:
+    """``schedule`` None: rejected, ``reason`` says why (one line, STATUSTEXT-sized)."""
+
+    schedule: tuple[GainPoint, ...] | None
+    reason: str
+    check: CheckResult | None = None
+
+
+def _finite_model(model: DesignModel, speeds: Sequence[float]) -> str | None:
+    for v in speeds:
+        a, b = model.linear_at(v)
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            return f"estimated model not finite at {v:g} m/s"
+    return None
+
+
+def redesign_job(model: DesignModel, weights: LqrWeights, speeds: Sequence[float],
+                 current: Sequence[GainPoint], criteria: Criteria = DEFAULT_CRITERIA,
+                 actuators: ActuatorModel = DEFAULT_ACTUATORS) -> RedesignOutcome:
+    """Integral-augmented LQR on ``model`` at ``speeds``, then the §5.5 checks on ``model``
+    relative to ``current`` (the gains flying now, checked on the same model): a candidate must
+    be closed-loop stable and no worse than the current controller where that one misses §5.5.
+    Never raises: a CARE failure, a non-finite model or a failed check is a rejection."""
+    why = _finite_model(model, speeds)
+    if why is not None:
+        return RedesignOutcome(None, why)
+    try:
+        sched = design(model, speeds=speeds, weights=weights)
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+        return RedesignOutcome(None, f"LQR failed: {str(exc)[:60]}")
+    baseline = check_design(current, model, criteria, actuators)
+    res = check_design(sched, model, criteria, actuators, baseline=baseline)
+    if not res.ok:
+        return RedesignOutcome(None, f"check failed: {res.reasons[0]}", res)
+    return RedesignOutcome(tuple(sched), "ok", res)
+
+
+class RedesignWorker:
+    """A daemon thread running submitted jobs in order. ``submit(key, fn, *args)``;
+    ``result(key, timeout_s)`` blocks until that job is done (None on timeout)."""
+
+    def __init__(self) -> None:
+        self._q: queue.Queue = queue.Queue()
+        self._done: dict = {}
+        self._cv = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="xcell-rfc-redesign", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            key, fn, args = item
+            try:
+                out = fn(*args)
+            except Exception as exc:  # noqa: BLE001 -- a job must never kill the worker
+                out = RedesignOutcome(None, f"redesign crashed: {type(exc).__name__}: {str(exc)[:50]}")
+            with self._cv:
+                self._done[key] = out
+                self._cv.notify_all()
+
+    def submit(self, key, fn, *args) -> None:
+        self._q.put((key, fn, args))
+
+    def result(self, key, timeout_s: float = 60.0):
+        with self._cv:
+            if not self._cv.wait_for(lambda: key in self._done, timeout_s):
+                return None
+            return self._done.pop(key)
+
+    def ready(self, key) -> bool:
+        with self._cv:
+            return key in self._done
+
+    def close(self) -> None:
+        self._q.put(None)

@@ -1,0 +1,65 @@
+"""Process tests: the spec §5 scenarios flown by real fleets (SITL + autopilot per vehicle,
+``xcell-fleet`` as ground station) over both transports, judged on the SITLs' truth logs.
+
+By default each behaviour runs once, the transports alternating so both are covered; the rest
+of the scenario x transport matrix is ``slow`` (``--runslow`` / XCELL_RUNSLOW=1). Lockstep
+(``--speedup 0``); each run ~1-2 min of wall time on a loaded 2-core machine.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.fleet_run import MISSIONS, assert_converged, run_fleet, skip_unless_runslow, vehicle_errors
+
+DEFAULT_TRANSPORT = {"s_h1": "zenoh", "s_h2": "udp", "s_h3": "udp", "wall": "zenoh"}
+MISSION_FILE = {"s_h1": "s_h1_line_to_triangle_moving.toml", "s_h2": "s_h2_circle_swap.toml",
+                "s_h3": "s_h3_power_line.toml", "wall": "wall_trap.toml"}
+
+
+def _cases(names):
+    out = []
+    for name in names:
+        for transport in ("udp", "zenoh"):
+            marks = () if DEFAULT_TRANSPORT[name] == transport else (pytest.mark.slow,)
+            out.append(pytest.param(name, transport, marks=marks, id=f"{name}-{transport}"))
+    return out
+
+
+def _fly(request, tmp_path, name, transport):
+    if request.node.get_closest_marker("slow"):
+        skip_unless_runslow(request.config)
+    rc, out, summary = run_fleet(MISSIONS / MISSION_FILE[name], tmp_path, transport)
+    assert summary is not None, f"no summary (exit {rc}):\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
+    assert summary["transport"] == transport
+    return rc, out, summary
+
+
+@pytest.mark.parametrize(("name", "transport"), _cases(["s_h1", "s_h2"]))
+def test_formation_changes_converge_without_close_passes(request, tmp_path, name, transport):
+    """S-H1 (line -> triangle while moving) and S-H2 (circle rotated 180 deg): every step
+    reached within F_min, no pair ever closer than 0.5 r_sav (truth)."""
+    rc, out, summary = _fly(request, tmp_path, name, transport)
+    assert_converged(summary, out)
+    assert rc == 0, out[-2000:]
+
+
+@pytest.mark.parametrize(("name", "transport"), _cases(["s_h3"]))
+def test_power_line_is_passed_at_a_safe_distance(request, tmp_path, name, transport):
+    """S-H3: the fleet crosses the power line and reaches the far side; no vehicle comes
+    within 0.5 r_sav of a line point (truth)."""
+    rc, out, summary = _fly(request, tmp_path, name, transport)
+    assert_converged(summary, out)
+    assert summary["min_obstacle_distance_m"] is not None
+    assert summary["min_obstacle_distance_m"] >= 0.5 * summary["r_sav_m"], summary
+
+
+@pytest.mark.parametrize(("name", "transport"), _cases(["wall"]))
+def test_wall_fires_the_minimum_detector_and_the_escape_gets_past(request, tmp_path, name, transport):
+    """The wall traps the fleet (the source's known limitation): the detector fires, the
+    tangential escape leads the fleet around, and the destination behind the wall is reached."""
+    rc, out, summary = _fly(request, tmp_path, name, transport)
+    assert summary["local_minima"]["detections"] >= 1, summary["local_minima"]
+    assert summary["local_minima"]["escapes"] >= 1, summary["local_minima"]
+    assert_converged(summary, out)
+    assert summary["min_obstacle_distance_m"] >= 0.5 * summary["r_sav_m"], summary
