@@ -73,7 +73,7 @@ class FlightParams:
     sid_f_stop_hz: float = 5.0
     sid_waveform: float = 0.0  # 0 3211, 1 doublet, 2 chirp
     sid_t_unit_s: float = 0.3
-    sid_open_loop: float = 1.0  # 1: the excited axis's feedback is frozen during the run
+    sid_open_loop: float = 0.0  # XC_SID_OPENLOOP: 1 freezes the excited axis's feedback
     # online identification (XC_ID_*; autopilot/identification_live.py)
     id_enable: float = 1.0
     id_method: float = 2.0  # 0 dm, 1 mdm, 2 rls (XC_ID_METHOD)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -53,6 +54,8 @@ _STATE_OF_OUTPUT = tuple(INPUT_NAMES.index(o[:-4]) for o in OUTPUT_NAMES)
 METHOD_CODES = {0: "dm", 1: "mdm", 2: "rls"}
 MAVLINK_NAMES = {d.name: d.mavlink for d in DERIVATIVES}
 DT_50HZ = 0.02
+#: longest wait (wall s) for a due result before the worker is given up (dead or hung)
+WORKER_TIMEOUT_S = 120.0
 
 
 class Gate:
@@ -152,7 +155,7 @@ class LiveIdentification:
                  worker: str = "process", estimates_path: str | Path | None = None,
                  samples_path: str | Path | None = None, ci_max_frac: float = 0.25,
                  reference: Callable[[float], dict] | None = None) -> None:
-        self.cfg = cfg or IdentifierConfig()
+        self.cfg = cfg or IdentifierConfig(method="rls")  # XC_ID_METHOD's default
         self.delay_s = float(delay_s)
         self.batch = int(batch)
         self._t = np.zeros(self.batch)
@@ -226,7 +229,7 @@ class LiveIdentification:
             t_end, wire, samples = self._results.pop(seq)
             self._write_samples(samples)
             if wire is not None:
-                self._apply(_table_from_wire(wire))
+                self._apply(_table_from_wire(wire), t_s)
         return self._latest
 
     def _receive(self, seq: int) -> bool:
@@ -237,8 +240,10 @@ class LiveIdentification:
         while seq not in self._results:
             if not conn.poll(0.0):
                 waited = True
-                if not conn.poll(5.0):
-                    return False
+                t_end = time.monotonic() + WORKER_TIMEOUT_S  # the worker's start-up included
+                while not conn.poll(0.5):
+                    if (self._proc is not None and not self._proc.is_alive()) or time.monotonic() > t_end:
+                        return False
             try:
                 s, t_end, wire, samples = conn.recv()
             except (EOFError, OSError):
@@ -247,10 +252,10 @@ class LiveIdentification:
         self.waits += waited
         return True
 
-    def _apply(self, table: DerivativeTable) -> None:
+    def _apply(self, table: DerivativeTable, t_now_s: float) -> None:
         self._latest = table
         self.applied += 1
-        self._write_estimates(table)
+        self._write_estimates(table, t_now_s)
         for cb in self._callbacks:
             cb(table)
 
@@ -306,11 +311,11 @@ class LiveIdentification:
             cols += [d.name, f"{d.name}_ci95", f"{d.name}_status"]
         return cols
 
-    def _write_estimates(self, table: DerivativeTable) -> None:
+    def _write_estimates(self, table: DerivativeTable, t_now_s: float) -> None:
         f = self._est_f
         if f is None:
             return
-        vals = [f"{table.t_s + self.delay_s:.4f}", f"{table.t_s:.4f}", table.method, str(table.window),
+        vals = [f"{t_now_s:.4f}", f"{table.t_s:.4f}", table.method, str(table.window),
                 f"{self.condition_speed_m_s:.2f}"]
         for d in DERIVATIVES:
             e = table.get(d.name)
@@ -367,6 +372,21 @@ class EstimationHook:
         self.next_publish_t = 0.0
         self.publish_period_s = 0.2  # 5 Hz per derivative
         self._ref_cache: dict[float, dict] = {}
+        self._callbacks: list[Callable[[DerivativeTable], None]] = []
+        # the worker starts now, with the autopilot (its imports take ~1 s of CPU): a first
+        # table due in flight must not wait for the worker's start-up
+        self._ensure_live()
+
+    def on_table(self, callback: Callable[[DerivativeTable], None]) -> None:
+        """``callback(table)`` in the control thread at each applied table (kept when the
+        XC_ID_* parameters rebuild the identification)."""
+        self._callbacks.append(callback)
+        if self.live is not None:
+            self.live.on_table(callback)
+
+    def latest(self) -> DerivativeTable | None:
+        """The table in force now (None while off or before the first)."""
+        return None if self.live is None else self.live.latest()
 
     def _ensure_live(self) -> LiveIdentification | None:
         fp = self.fp
@@ -385,6 +405,8 @@ class EstimationHook:
             est = self.log_dir / f"sys{self.system_id}_estimates.csv"
             smp = self.log_dir / f"sys{self.system_id}_idsamples.csv"
         self.live = LiveIdentification(cfg, worker=self.worker, estimates_path=est, samples_path=smp)
+        for cb in self._callbacks:
+            self.live.on_table(cb)
         return self.live
 
     def reference(self, speed_m_s: float) -> dict:

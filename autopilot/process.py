@@ -160,6 +160,9 @@ class AutopilotProcess:
         self.last_gps: HilGpsFix | None = None
         self.next_gcs_t = 0.0
         self.last_sensor: HilSensorSample | None = None
+        #: (time_usec, frame) of the last HIL_ACTUATOR_CONTROLS sent: a resent HIL_SENSOR of that
+        #: step (its answer was lost on the HIL link) is answered again, so the lockstep goes on
+        self._last_answer: tuple[int, bytes] | None = None
         self._next_status_t = 0.0
         self._nav_ok = False
         self._nav_status = None
@@ -217,6 +220,19 @@ class AutopilotProcess:
     def request_reboot(self) -> None:
         """PREFLIGHT_REBOOT_SHUTDOWN: restart the flight software at the next sample."""
         self._reboot = True
+
+    def _answer_again(self, data: bytes) -> None:
+        """``data`` held a stale frame: when it is the HIL_SENSOR of the step last answered (the
+        SITL resent it), send that answer again (same bytes; the SITL keeps the first it gets)."""
+        from sitl.linkfaults import frame_identity
+
+        last = self._last_answer
+        msg_id, t_usec = frame_identity(data)
+        if last is not None and msg_id == 107 and t_usec == last[0]:  # HIL_SENSOR
+            try:
+                self.sock.sendto(last[1], self.sitl_addr)
+            except OSError:
+                pass
 
     # ------------------------------------------------------------------ per sample
     def handle_gps(self, fix: HilGpsFix) -> None:
@@ -321,14 +337,19 @@ class AutopilotProcess:
                 now_wall = time.monotonic()
                 spin = now_wall - last_rx_wall < 0.001
                 last_rx_wall = now_wall
-                for m in self.rx.feed(data):
+                stale0 = self.rx.stats.stale
+                msgs = self.rx.feed(data)
+                if self.rx.stats.stale != stale0:
+                    self._answer_again(data)
+                for m in msgs:
                     if isinstance(m, HilGpsFix):
                         self.handle_gps(m)
                     elif isinstance(m, HilSensorSample):
                         controls = self.handle_sensor(m)
+                        answer = self.enc.hil_actuator_controls(m.time_usec, controls, self.flight.armed)
+                        self._last_answer = (m.time_usec, answer)
                         try:
-                            self.sock.sendto(self.enc.hil_actuator_controls(
-                                m.time_usec, controls, self.flight.armed), self.sitl_addr)
+                            self.sock.sendto(answer, self.sitl_addr)
                         except OSError:
                             pass
                         self.steps += 1

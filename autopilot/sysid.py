@@ -20,12 +20,17 @@ fraction of the governor's rotor-speed setpoint.
 
 Feedback on the excited axis (``XC_SID_OPENLOOP``): closed-loop identification biases the
 estimates (the controller's answer is correlated with the states, so input and output noise
-are no longer independent), and the thesis flew its 3211s open loop. With ``XC_SID_OPENLOOP``
-= 1 (default) the controller's output on the excited axis is frozen for the recording at its
-low-pass over the fade-in (the trim it holds, not an instant of its answer to noise; its
-integrators and the other three axes keep flying the vehicle) and released again, with the
-envelope, over the fade-out; with 0 the waveform is added on top of
-the live controller output (closed loop, ArduPilot's way).
+are no longer independent), and the thesis flew its 3211s open loop (on a linear model). With
+``XC_SID_OPENLOOP`` = 0 (default, ArduPilot's way) the waveform is added on top of the live
+controller output. With 1 the controller's output on the excited axis is frozen for the
+recording at its low-pass over the fade-in (the trim it holds, not an instant of its answer to
+noise; its integrators and the other three axes keep flying the vehicle) and released again,
+with the envelope, over the fade-out. Open loop is not the default because a hovering X-Cell
+does not stay put without pitch feedback: a 0.004 rad lon 3211 (T = 0.3 s) pitched it ~12 deg
+and drifted it ~6 m in the 2.6 s record, and the recapture at the release overshot to ~35 deg
+(SITL, physical profile). The bias closed loop costs is measured in the note of issue 10 (a
+few per cent on M_a1, A_a1, A_lon in hover). Either way the run stops, back to the mode it came
+from, if roll or pitch leaves +-``ABORT_TILT_RAD``.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ AXIS_NAMES = {1: "lon", 2: "lat", 3: "col", 4: "ped", 5: "throttle"}
 WAVEFORM_NAMES = {0: "3211", 1: "doublet", 2: "chirp"}
 #: largest injection allowed per axis (rad of blade pitch; throttle: setpoint fraction)
 MAX_MAGNITUDE = {1: 0.1, 2: 0.1, 3: 0.1, 4: 0.3, 5: 0.1}
+#: SYSTEMID stops (back to the previous mode) beyond this roll or pitch (rad)
+ABORT_TILT_RAD = 0.35
 #: time constant (s) of the low-pass that gives the open-loop hold value over the fade-in
 HOLD_TAU_S = 0.5
 #: units of a 3211 and of a doublet
@@ -92,7 +99,7 @@ class SystemIdConfig:
     f_stop_hz: float = 5.0
     waveform: int = 0
     t_unit_s: float = 0.3
-    open_loop: bool = True
+    open_loop: bool = False
 
     def problems(self) -> list[str]:
         """Why this configuration cannot fly (empty: it can)."""
@@ -274,6 +281,10 @@ class SystemIdMode:
         if m is None:
             return delta, throttle
         t = fc.t
+        eu = fc.nav.euler_rad
+        if abs(eu[0]) > ABORT_TILT_RAD or abs(eu[1]) > ABORT_TILT_RAD:
+            self._finish(fc, "SYSTEMID aborted: attitude limit")
+            return delta, throttle
         if m.phase(t) == "done":
             self._finish(fc)
             return delta, throttle
@@ -286,12 +297,13 @@ class SystemIdMode:
             throttle = m.apply(t, throttle)
         return delta, throttle
 
-    def _finish(self, fc) -> None:
+    def _finish(self, fc, text: str = "SYSTEMID done") -> None:
         m = self.manoeuvre
         self.manoeuvre = None
-        self.last_completed = (m.t0_s, fc.t)
+        if text == "SYSTEMID done":
+            self.last_completed = (m.t0_s, fc.t)
         fc.mode = self.prev_mode
         if not self.velocity_hold and self.start_ned is not None:
             fc.target_ned = self.start_ned
             fc.guide.set_leg(fc.nav.pos_ned_m, self.start_ned, fc.nav.vel_ned_m_s)
-        fc._text(6, f"SYSTEMID done: back to {self.prev_mode}")
+        fc._text(6 if text == "SYSTEMID done" else 4, f"{text}: back to {self.prev_mode}")

@@ -146,7 +146,7 @@ def planner_steps(planner_summary: dict, formations: list[str]) -> list[dict]:
 
 def build_summary(record: Any, *, formations: list[str], tracks: Mapping[int, tuple[np.ndarray, np.ndarray]],
                   obstacle_points_ned_m: np.ndarray, origin: tuple[float, float, float], transport: str,
-                  speedup: float, wall_s: float, r_sav_m: float, f_min_m: float,
+                  speedup: float | None, wall_s: float, r_sav_m: float, f_min_m: float,
                   planner_summary: dict | None = None) -> dict:
     """The ``summary.json`` object (module docstring). With ``planner_summary``
     (``Planner.summary()``) the steps come from the planner's records, else from the record."""
@@ -239,6 +239,10 @@ def _draw_top(ax: Any, record: Any, tracks: Mapping[int, tuple[np.ndarray, np.nd
         ax.plot(q[:, 1], q[:, 0], color=col[s], lw=1.4, label=f"vehicle {s} (truth)", zorder=4)
         ax.plot(q[0, 1], q[0, 0], "o", color=col[s], ms=6, zorder=5)
         ax.plot(q[-1, 1], q[-1, 0], "s", color=col[s], ms=6, zorder=5)
+        if s in record.lost and (window is None or t[sel][-1] >= t[-1]):
+            ax.plot(q[-1, 1], q[-1, 0], "X", color="r", ms=11, zorder=7)
+            ax.annotate(f"{s} LOST at {record.lost[s]:.1f} s", (q[-1, 1], q[-1, 0]), textcoords="offset points",
+                        xytext=(8, -12), color="r", fontsize=9)
     idx = record.step_index
     for k in steps:
         last = max(i for i, v in enumerate(idx) if v == k)
@@ -314,7 +318,7 @@ def _mark_phases(ax: Any, record: Any) -> None:
     for name, t in record.phase_t_s.items():
         if name in ("mission", "land"):
             ax.axvline(t, color="0.5", lw=0.8, ls=":")
-            ax.text(t, 0.98, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8, va="top", color="0.4")
+            ax.text(t, 0.02, f" {name}", transform=ax.get_xaxis_transform(), fontsize=8, va="bottom", color="0.4")
 
 
 def plot_slot_error(path: str, record: Any, f_min_m: float) -> None:

@@ -97,7 +97,7 @@ def make_ground_station(transport: FleetTransport, sysids: list[int], mission: A
 
 
 def finish_report(gs: GroundStation, mission: Any, truth_paths: Mapping[int, str | None], report_dir: str | None,
-                  origin: tuple[float, float, float], transport: str, speedup: float, wall_s: float,
+                  origin: tuple[float, float, float], transport: str, speedup: float | None, wall_s: float,
                   out: TextIO | None = None) -> tuple[dict, list[str]]:
     """Summary (+ plots when ``report_dir``) from the record and the truth logs."""
     out = out if out is not None else sys.stdout

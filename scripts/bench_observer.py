@@ -69,24 +69,32 @@ def bench_observer(steps: int) -> dict:
 
 
 def bench_push(seconds: float) -> dict:
+    """push + poll per step, paced at 400 Hz real time (as at --speedup 1), with the default
+    live configuration (RLS, L = 150, worker process, 0.5 s delay)."""
     from autopilot.identification_live import LiveIdentification
 
-    live = LiveIdentification(delay_s=1e9)  # never waits: only the control side's cost
+    live = LiveIdentification(delay_s=0.5)
+    time.sleep(3.0)  # the worker's start-up (at the autopilot's start in flight)
     rng = np.random.default_rng(1)
     n = int(seconds * 400)
     rows = rng.standard_normal((n, 15)) * 1e-3
     times = np.empty(n)
     pc = time.perf_counter
+    start = pc()
     try:
         for k in range(n):
+            due = start + k * 0.0025
+            while pc() < due:
+                pass
             t0 = pc()
             live.push(k * 0.0025, rows[k])
             live.poll(k * 0.0025)
             times[k] = pc() - t0
+        waits = live.waits
     finally:
         live.close()
     return {"push_poll_us_p50": _pct(times, 50), "push_poll_us_p99": _pct(times, 99),
-            "push_poll_us_max": float(times.max() * 1e6)}
+            "push_poll_us_max": float(times.max() * 1e6), "loop_waited_for_worker": int(waits)}
 
 
 def bench_lateness(seconds: float, id_enable: int, instance: int, root: str) -> dict:

@@ -6,7 +6,7 @@ back to back in :class:`autopilot.reconfig.redesign.RedesignWorker` (the GIL is 
 LAPACK releases it). Prints the lateness of the step starts (median, p99, max, steps later than
 one period) for both, their ratio, and the machine.
 
-Usage: ``.venv/bin/python scripts/bench_rfc_redesign.py [--seconds 10]``
+Usage: ``.venv/bin/python scripts/bench_rfc_redesign.py [--seconds 10] [--worker process|thread]``
 """
 
 from __future__ import annotations
@@ -61,20 +61,23 @@ def stats(late: np.ndarray) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--worker", choices=("process", "thread"), default="process")
     args = ap.parse_args()
     model = NominalDesignModel()
     sched = design(model, weights=DEFAULT_WEIGHTS)
     ctl = Controller(sched, ControlLimits())
     idle = stats(paced_loop(ctl, args.seconds))
-    worker = RedesignWorker()
+    worker = RedesignWorker(args.worker)
     jobs = max(2, int(args.seconds / 0.5))
     for k in range(jobs):
         worker.submit(k, redesign_job, model, DEFAULT_WEIGHTS, DEFAULT_SPEEDS, sched)
+    if args.worker == "process":  # the pool's worker starts (imports) before the measurement
+        worker.result(0, 120.0)
     t = time.perf_counter()
     busy = stats(paced_loop(ctl, args.seconds))
-    done = sum(worker.ready(k) for k in range(jobs))
+    done = sum(worker.ready(k) for k in range(1, jobs))
     worker.close()
-    out = {"machine": machine_info(), "idle": idle, "with_redesigns": busy,
+    out = {"machine": machine_info(), "worker": args.worker, "idle": idle, "with_redesigns": busy,
            "redesigns_finished_during_loop": done, "loop_wall_s": round(time.perf_counter() - t, 2),
            "p99_ratio": round(busy["p99_ms"] / max(idle["p99_ms"], 1e-6), 2)}
     print(json.dumps(out, indent=1))

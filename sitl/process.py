@@ -29,6 +29,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 import select
 import socket
 import sys
@@ -38,6 +39,7 @@ from dataclasses import dataclass, field
 from sitl.common.frames import euler_to_quaternion
 from sitl.common.geodesy import LocalFrame
 from sitl.common.hil.codec import HilReceiver, autopilot_identity, sitl_encoder
+from sitl.linkfaults import FROM_AUTOPILOT, TO_AUTOPILOT, DelayLine, LinkFaults
 from sitl.model.state import STATE_NAMES
 from sitl.truthlog import TruthLogWriter
 from sitl.world.airframe import STEP_US, TRUTH_EXTRAS, SimulatedAirframe
@@ -45,6 +47,8 @@ from sitl.world.airframe import STEP_US, TRUTH_EXTRAS, SimulatedAirframe
 FAILSAFE_CONTROLS = (0.0, 0.0, -1.0, 0.0, 0.0)
 #: steps between two fuel-flow sensor messages (BATTERY_STATUS at 4 Hz, at t = 0, 0.25 s, ...)
 FUEL_SENSOR_EVERY = round(250_000 / STEP_US)
+#: steps between two checks of the log cap (60 s of sim time)
+LOG_CAP_EVERY_STEPS = round(60_000_000 / STEP_US)
 #: at --speedup 0, how long to poll for the autopilot's answer before blocking (s)
 SPIN_S = 0.0003
 
@@ -74,7 +78,7 @@ class SitlProcess:
                  control_port: int | None = None, truth_path: str | None = None,
                  truth_every: int = 8, duration_s: float | None = None,
                  failsafe_s: float = 0.5, silence_notice_s: float = 1.0, resend_s: float = 0.5,
-                 log=None) -> None:
+                 log=None, truth_log_every: int = 1, log_cap=None, link_seed: int = 0) -> None:
         if speedup < 0 or not math.isfinite(speedup):
             raise ValueError(f"speedup must be >= 0, got {speedup}")
         self.af = airframe
@@ -107,7 +111,19 @@ class SitlProcess:
                 scenario_text=airframe.scenario.source_text if airframe.scenario else "",
                 scenario_path=airframe.scenario.source_path if airframe.scenario else None,
                 model_profile=airframe.options.name, dt_s=STEP_US * 1e-6,
+                decimation=max(1, int(truth_log_every)),
                 metadata={"home": list(vars(airframe.home).values()), "state_names": STATE_NAMES})
+        #: sitl.logcap.LogCap applied every LOG_CAP_EVERY_STEPS (keeps this run's truth log)
+        self.log_cap = log_cap
+        if log_cap is not None and truth_path:
+            log_cap.keep.add(os.path.abspath(truth_path))
+        #: HIL link faults of the scenario ([hil_link]; None: a perfect link) and their queues
+        hl = airframe.scenario.hil_link if airframe.scenario is not None else None
+        self.link_faults = LinkFaults(hl, link_seed) if hl is not None and hl.active else None
+        self._out_line = DelayLine()
+        self._in_line = DelayLine()
+        if self.link_faults is not None:  # resend soon after a lost datagram, not after 0.5 s
+            self.resend_s = min(self.resend_s, 4.0 * hl.delay_ms * 1e-3 + 0.005)
         self._controls = None
         self._last_controls_wall = None
         self._failsafe = False
@@ -124,28 +140,71 @@ class SitlProcess:
     def _send(self, frames: list[bytes]) -> None:
         if self.peer is None:
             return
+        faults = self.link_faults
+        now = time.monotonic() if faults is not None else 0.0
         for f in frames:
-            try:
-                self.sock.sendto(f, self.peer)
-            except OSError:
-                pass  # peer gone; keep going, the next datagram from it sets the address again
+            if faults is not None:
+                for delay in faults.fate(TO_AUTOPILOT, f).delays_s:
+                    if delay > 0.0:
+                        self._out_line.push(now + delay, (f, self.peer))
+                    else:
+                        self._sendto(f, self.peer)
+                continue
+            self._sendto(f, self.peer)
+
+    def _sendto(self, f: bytes, peer) -> None:
+        try:
+            self.sock.sendto(f, peer)
+        except OSError:
+            pass  # peer gone; keep going, the next datagram from it sets the address again
+
+    def _pump_delayed(self) -> None:
+        """Deliver the delayed datagrams that are due (HIL link faults)."""
+        if self.link_faults is None:
+            return
+        now = time.monotonic()
+        for f, peer in self._out_line.pop_due(now):
+            self._sendto(f, peer)
+        for data, addr in self._in_line.pop_due(now):
+            self._receive(data, addr)
+
+    def _select_timeout(self) -> float:
+        """How long the lockstep wait may block: 50 ms, less when a delayed datagram is due."""
+        due = [d for d in (self._out_line.next_due_s(), self._in_line.next_due_s()) if d is not None]
+        if not due:
+            return 0.05
+        return max(0.0, min(0.05, min(due) - time.monotonic()))
 
     def _drain(self) -> None:
         """Read every pending datagram; learn the peer; keep the accepted controls."""
+        faults = self.link_faults
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
             except (BlockingIOError, InterruptedError):
-                return
+                break
             except OSError:
-                return
-            before = self.rx.stats.accepted + self.rx.stats.heartbeats
-            got = self.rx.feed(data)
-            if self.rx.stats.accepted + self.rx.stats.heartbeats > before:
-                self.peer = addr  # only a valid frame from the autopilot's identity counts
-            if got:
-                self._controls = got[-1]
-                self._last_controls_wall = time.monotonic()
+                break
+            if faults is None:
+                self._receive(data, addr)
+                continue
+            now = time.monotonic()
+            for delay in faults.fate(FROM_AUTOPILOT, data).delays_s:
+                if delay > 0.0:
+                    self._in_line.push(now + delay, (data, addr))
+                else:
+                    self._receive(data, addr)
+        self._pump_delayed()
+
+    def _receive(self, data: bytes, addr) -> None:
+        """One datagram from the autopilot's side: parse, learn the peer, keep the controls."""
+        before = self.rx.stats.accepted + self.rx.stats.heartbeats
+        got = self.rx.feed(data)
+        if self.rx.stats.accepted + self.rx.stats.heartbeats > before:
+            self.peer = addr  # only a valid frame from the autopilot's identity counts
+        if got:
+            self._controls = got[-1]
+            self._last_controls_wall = time.monotonic()
 
     def _poll_control(self) -> None:
         while True:
@@ -185,7 +244,9 @@ class SitlProcess:
                 "crashed": af.ground.crashed, "faults": af.faults_mask(),
                 "link": self.rx.stats.as_dict(), "pacing": self.pacing.summary(),
                 "events": [(e.kind, e.t_s, e.vertical_speed_m_s) for e in af.ground.events[-10:]],
-                "fuel": self.fuel_status()}
+                "fuel": self.fuel_status(),
+                "hil_link_faults": self.link_faults.counts if self.link_faults is not None else None,
+                "resends": self.resends}
 
     def fuel_status(self) -> dict:
         """The tank (ml) and when it ran dry (``exhausted_t_s``, None while fuel is left)."""
@@ -271,7 +332,8 @@ class SitlProcess:
                         while self.rx.waiting and time.perf_counter() < spin_end:
                             self._drain()
                     while self.running and self.rx.waiting:
-                        r, _, _ = select.select([self.sock, self.ctl], [], [], 0.05)
+                        r, _, _ = select.select([self.sock, self.ctl], [], [], self._select_timeout())
+                        self._pump_delayed()
                         if self.sock in r:
                             had_peer = self.peer is not None
                             self._drain()
@@ -313,6 +375,7 @@ class SitlProcess:
                    "rtf": af.time_s / wall if wall > 0 else math.inf,
                    "pacing": self.pacing.summary(), "link": self.rx.stats.as_dict(),
                    "resends": self.resends, "crashed": af.ground.crashed,
+                   "hil_link_faults": self.link_faults.counts if self.link_faults is not None else None,
                    "lockstep_wait_s": self.wait_s,
                    "fuel": self.fuel_status()}
         return summary
@@ -326,6 +389,8 @@ class SitlProcess:
         af = self.af
         if self.truth is not None:
             self.truth.write(*rec)
+        if self.log_cap is not None and self.steps % LOG_CAP_EVERY_STEPS == 0:
+            self.log_cap.check(af.time_s)
         events = af.ground.events
         if len(events) != self._seen_events:
             for e in events[self._seen_events:]:

@@ -39,6 +39,15 @@ run. See ``sitl/scenarios/example.toml`` for a file that uses every section.
     consumption, kg/kWh > 0, default 1.8), ``density_kg_per_l`` (kg/L > 0, default 0.80). No
     table: the default tank, full.
 
+``[hil_link]``
+    Faults of the HIL link between the SITL and its autopilot, applied by the SITL to every
+    datagram it sends and receives (:mod:`sitl.linkfaults`; seeded by the run's seed, the same
+    datagram always meets the same fate): ``loss`` (probability 0..0.5 that a datagram is
+    dropped), ``duplicate`` (0..0.5, sent twice), ``delay_ms`` (0..1000, one-way delay),
+    ``reorder`` (bool: each datagram is delayed by a further random 0..``delay_ms``, so
+    datagrams overtake each other; needs ``delay_ms`` > 0), ``direction`` = ``"both"``
+    (default) | ``"to_autopilot"`` | ``"from_autopilot"``. No table: a perfect link.
+
 ``[[fault]]`` (any number)
     Common keys: ``t`` (s >= 0, required in a file), ``kind`` (below), optional ``id`` (unique
     name; default ``fault<N>``, N = 1-based position in the file), optional end: ``duration``
@@ -183,6 +192,25 @@ class Fuel:
     initial_ml: float | None = None
     bsfc_kg_per_kwh: float = 1.8
     density_kg_per_l: float = 0.80
+
+
+HIL_LINK_DIRECTIONS = ("both", "to_autopilot", "from_autopilot")
+
+
+@dataclass(frozen=True)
+class HilLink:
+    """HIL link faults (``[hil_link]``): drop and duplicate probabilities, one-way delay (ms),
+    reordering, and which direction they apply to. The default is a perfect link."""
+
+    loss: float = 0.0
+    duplicate: float = 0.0
+    delay_ms: float = 0.0
+    reorder: bool = False
+    direction: str = "both"
+
+    @property
+    def active(self) -> bool:
+        return self.loss > 0 or self.duplicate > 0 or self.delay_ms > 0
 
 
 # --- faults ------------------------------------------------------------------------------------
@@ -595,6 +623,7 @@ class Scenario:
     source_path: str | None = None
     source_text: str = ""
     fuel: Fuel = Fuel()
+    hil_link: HilLink = HilLink()
 
     def fault_schedule(self) -> FaultSchedule:
         """A fresh schedule of this scenario's faults."""
@@ -609,7 +638,7 @@ class Scenario:
         return (n, e, d)
 
 
-_TOP_KEYS = ("scenario", "home", "wind", "turbulence", "gust", "sensors", "fuel", "fault")
+_TOP_KEYS = ("scenario", "home", "wind", "turbulence", "gust", "sensors", "fuel", "fault", "hil_link")
 
 
 def _array_of_tables(v: Any, ctx: _Ctx, name: str) -> list:
@@ -652,6 +681,21 @@ def _parse_fuel(t: Mapping[str, Any], ctx: _Ctx) -> Fuel:
                         lo_open=True),
                 _number(t.get("density_kg_per_l", 0.80), ctx, "density_kg_per_l", 0.0, 2.0,
                         lo_open=True))
+
+
+def _parse_hil_link(t: Mapping[str, Any], ctx: _Ctx) -> HilLink:
+    _check_keys(t, ctx, ("loss", "duplicate", "delay_ms", "reorder", "direction"))
+    reorder = t.get("reorder", False)
+    if not isinstance(reorder, bool):
+        raise ctx.error("reorder", f"expected true or false, got {_describe(reorder)}")
+    delay = _number(t.get("delay_ms", 0.0), ctx, "delay_ms", 0.0, 1000.0)
+    if reorder and delay == 0.0:
+        raise ctx.error("reorder", "needs delay_ms > 0 (the reordering is a random extra delay "
+                                   "of up to delay_ms)")
+    return HilLink(_number(t.get("loss", 0.0), ctx, "loss", 0.0, 0.5),
+                   _number(t.get("duplicate", 0.0), ctx, "duplicate", 0.0, 0.5),
+                   delay, reorder,
+                   _choice(t.get("direction", "both"), ctx, "direction", HIL_LINK_DIRECTIONS))
 
 
 def _parse_turbulence(t: Mapping[str, Any], ctx: _Ctx) -> Turbulence:
@@ -791,7 +835,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         raise ScenarioError(f"TOML syntax error: {e}", file=fname) from None
     top = _Ctx(fname, "(top level)")
     _check_keys(doc, top, _TOP_KEYS)
-    for k in ("scenario", "home", "wind", "turbulence", "sensors", "fuel"):
+    for k in ("scenario", "home", "wind", "turbulence", "sensors", "fuel", "hil_link"):
         if k in doc and not isinstance(doc[k], dict):
             raise top.error(k, f"expected a table [{k}], got {_describe(doc[k])}")
 
@@ -811,6 +855,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         for i, g in enumerate(_array_of_tables(doc.get("gust", []), top, "gust")))
     sensors = _parse_sensors(doc.get("sensors", {}), _Ctx(fname, "sensors"), sensor_configs)
     fuel = _parse_fuel(doc.get("fuel", {}), _Ctx(fname, "fuel"))
+    hil_link = _parse_hil_link(doc.get("hil_link", {}), _Ctx(fname, "hil_link"))
 
     faults: list[Fault] = []
     by_id: dict[str, Fault] = {}
@@ -830,7 +875,8 @@ def parse_scenario(text: str, *, path: str | os.PathLike | None = None,
         by_id[f.id] = f
         faults.append(f)
     return Scenario(name, description, duration, home, wind, turb, gusts, sensors,
-                    tuple(faults), fname if path is not None else None, text, fuel)
+                    tuple(faults), fname if path is not None else None, text, fuel,
+                    hil_link=hil_link)
 
 
 def load_scenario(path: str | os.PathLike, *,

@@ -39,10 +39,14 @@ KEEP = {"PARAM_VALUE", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK", "MISS
 
 
 def free_vehicle_instance() -> int:
-    """An instance N in 120..129 whose MAVLink TCP 5760+10N, HIL UDP 4560+N, SITL control
-    UDP 4660+N and API UDP 14540+N ports can be bound now, reserved for this process until
-    the vehicle on it stops (so no stale vehicle answers and no parallel run takes it)."""
-    return free_instances(1, start=CLIENT_INSTANCES.start, stop=CLIENT_INSTANCES.stop - 1)[0]
+    """An instance N (120..129 first, else any from 20) whose MAVLink TCP 5760+10N, HIL UDP
+    4560+N, SITL control UDP 4660+N and API UDP 14540+N ports can be bound now, reserved for
+    this process until the vehicle on it stops (so no stale vehicle answers and no parallel
+    run takes it)."""
+    try:
+        return free_instances(1, start=CLIENT_INSTANCES.start, stop=CLIENT_INSTANCES.stop - 1)[0]
+    except RuntimeError:
+        return free_instances(1)[0]
 
 
 class _ProcessView:

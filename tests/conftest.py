@@ -55,7 +55,9 @@ class SitlRun:
         self.hil_port = hil_port(instance)
         self.control_port = control_port(instance)
         self.log_dir = log_dir
-        self.argv = [*sitl_command(), "--instance", str(instance), "--log-dir", str(log_dir), *args]
+        # the SITL tests check the physics step by step: the truth log at every step unless asked
+        full = [] if any(a.startswith("--truth-log") for a in args) else ["--truth-log-full"]
+        self.argv = [*sitl_command(), "--instance", str(instance), "--log-dir", str(log_dir), *full, *args]
         self.child = DrainedChild(self.argv, cwd=cwd)
         self.proc = self.child.proc
         self.stdout_lines = self.child.stdout

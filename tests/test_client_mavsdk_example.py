@@ -83,9 +83,10 @@ def test_mavsdk_example_arm_then_takeoff_at_once_then_land(tmp_path):
     # the climb began only once the rotor was up (~10 s of spool-up after arming) ...
     lift = t[np.argmax(height > 0.3)]
     assert lift - marks["armed"] > 9.0, (lift, marks)
-    # ... and takeoff() returned at the altitude (MAVSDK's take-off altitude, 2.5 m by default)
+    # ... and takeoff() returned at the altitude (MAVSDK's default take-off altitude, 2 m; the
+    # vehicle ends its take-off within 0.5 m of the target)
     i = int(np.searchsorted(t, marks["took_off"]))
-    assert height[i] > 2.0 and height[i] > 0.8 * height.max(), (height[i], height.max())
-    assert height.max() < 4.0  # it held there; the ten seconds were a hover
+    assert 1.5 < height.max() < 3.0, height.max()  # it held there: the ten seconds were a hover
+    assert height[i] > height.max() - 0.6, (height[i], height.max())
     # after land(): back on the ground where it took off
     assert abs(height[-1]) < 0.2 and marks["landed"] > marks["took_off"]

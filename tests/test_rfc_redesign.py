@@ -73,6 +73,7 @@ def _table(t_s, values):
 @pytest.fixture()
 def proc():
     p = AutopilotProcess(0, gcs_factory=None)
+    p.reconfig.worker_kind = "thread"  # the jobs below are lambdas (the process worker: own test)
     yield p
     p.close()
 
@@ -101,11 +102,11 @@ def test_mode1_swaps_bumpless_at_a_deterministic_time_and_mode0_swaps_back(proc,
     for i in range(40):  # 0.8 s of stable, tight estimates: A_lon at half its nominal
         rc.on_table(_table(0.02 * (i + 1), {"A_lon": 0.5 * b_lon}), 0.0)
     proc.flight_params.rfc_mode = 1
-    t = _run(proc, 0.0, 3.0)  # the gate's rate limit takes 1 s to reach 0.5
+    t = _run(proc, 0.0, 6.5)  # the gate's rate limit takes 1 s to reach 0.5
     submits = [e for e in rc.events if e[1] == "submit"]
     swaps = [e for e in rc.events if e[1] == "swap"]
     assert submits and swaps
-    # applied exactly apply_delay_s (2 s) after the submission, at the first step past it
+    # applied exactly apply_delay_s (5 s) after the submission, at the first step past it
     assert swaps[0][0] - submits[0][0] == pytest.approx(rc.apply_delay_s, abs=0.003)
     assert ctl.schedule is not nominal_sched
     assert rc.last_bump_rad < 1e-9
@@ -133,7 +134,7 @@ def test_rejections_keep_the_controller_and_say_so(proc, nominal):
     for i in range(40):
         rc.on_table(_table(0.02 * (i + 1), {"A_lon": 0.5 * b_lon}), 0.0)
     proc.flight_params.rfc_mode = 1
-    _run(proc, 0.0, 3.5)
+    _run(proc, 0.0, 6.5)
     assert ctl.schedule is before
     assert any(x.startswith("RFC: redesign rejected: LQR failed") for x in _texts(proc))
     # NaN estimates never reach the model: nothing to redesign
@@ -152,12 +153,21 @@ def test_mode2_is_refused(proc):
     assert sum("mode 2 (NN-RFC) not available" in x for x in _texts(proc)) == 1
 
 
-def test_worker_survives_a_crashing_job(proc):
+def _crash():
+    return 1 / 0
+
+
+def _fine():
+    return RedesignOutcome(None, "fine")
+
+
+@pytest.mark.parametrize("kind", ["thread", "process"])
+def test_worker_survives_a_crashing_job(kind):
     from autopilot.reconfig.redesign import RedesignWorker
 
-    w = RedesignWorker()
-    w.submit(1, lambda: 1 / 0)
-    w.submit(2, lambda: RedesignOutcome(None, "fine"))
-    assert "ZeroDivisionError" in w.result(1, 10.0).reason
-    assert w.result(2, 10.0).reason == "fine"
+    w = RedesignWorker(kind)
+    w.submit(1, _crash)
+    w.submit(2, _fine)
+    assert "ZeroDivisionError" in w.result(1, 60.0).reason
+    assert w.result(2, 60.0).reason == "fine"
     w.close()

@@ -50,7 +50,8 @@ def test_phases_envelope_and_injection():
 
 
 def test_open_loop_holds_the_axis_and_closed_loop_adds():
-    c = SystemIdConfig(magnitude=0.01, t_fade_in_s=0.0, t_rec_s=2.1, t_fade_out_s=1.0, t_unit_s=0.3)
+    c = SystemIdConfig(magnitude=0.01, t_fade_in_s=0.0, t_rec_s=2.1, t_fade_out_s=1.0, t_unit_s=0.3,
+                       open_loop=True)
     m = Manoeuvre(c, 0.0)
     assert m.apply(0.1, 0.05) == pytest.approx(0.06)
     assert m.apply(0.2, 0.09) == pytest.approx(0.06)  # the live output is ignored (frozen at 0.05)
@@ -62,7 +63,7 @@ def test_open_loop_holds_the_axis_and_closed_loop_adds():
 def test_open_loop_hold_is_the_trim_not_an_instant():
     """Over the fade-in the axis stays closed loop and the hold value is the controller
     output's low-pass: an output swinging +-0.01 rad at 3 Hz around 0.05 holds ~0.05."""
-    m = Manoeuvre(SystemIdConfig(magnitude=0.01, t_fade_in_s=3.0, t_rec_s=2.1, t_unit_s=0.3), 0.0)
+    m = Manoeuvre(SystemIdConfig(magnitude=0.01, t_fade_in_s=3.0, t_rec_s=2.1, t_unit_s=0.3, open_loop=True), 0.0)
     t = 0.0
     while t < 3.0:
         out = 0.05 + 0.01 * math.sin(2 * math.pi * 3.0 * t)

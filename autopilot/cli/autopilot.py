@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--log-dir", default=os.path.join("var", "logs"), help="where .tlog files go")
     ap.add_argument("--no-gcs", action="store_true", help="HIL only, no MAVLink server")
     add_fleet_arguments(ap)
+    from sitl.logcap import add_cap_arguments
+
+    add_cap_arguments(ap)
     return ap
 
 
@@ -104,7 +107,12 @@ def main(argv: list[str] | None = None) -> int:
         print("xcell-autopilot: --fleet-origin only sets the frame of the Zenoh state; "
               "without --zenoh-connect/--zenoh-listen it has no effect", file=sys.stderr)
     from autopilot.process import AutopilotProcess
+    from sitl.logcap import LogCap, check_cap_arguments
 
+    check_cap_arguments(ap, args)
+    log_cap = LogCap(args.log_dir, args.log_max_mb, args.log_max_files,
+                     warn=lambda text: print(f"[autopilot {args.instance}] {text}", file=sys.stderr, flush=True))
+    log_cap.check(0.0, force=True)  # before this run's tlogs are opened
     gcs_factory = None
     if not args.no_gcs:
         from autopilot.vehicle_services import make_gcs_factory
@@ -115,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"xcell-autopilot: {exc}", file=sys.stderr)
         return 2
+    if proc.gcs is not None:
+        proc.gcs.links.log_cap = log_cap  # re-applied every minute of sim time, open tlogs kept
     if zopts.enabled:
         from autopilot.zenoh_side import ZenohSide
 

@@ -5,6 +5,7 @@
                   [--autopilot-arg=ARG ...] [--sitl-arg=ARG ...]
                   [--zenoh-connect EP ...] [--zenoh-listen EP ...] [--zenoh-mode M]
                   [--fleet-sync HZ] [--fleet-timeout S] [--fleet-origin LAT,LON,ALT]
+                  [--log-max-mb MB] [--log-max-files N] [--truth-log-hz HZ | --truth-log-full]
 
 Starts ``xcell-sitl`` and ``xcell-autopilot`` for instance N, forwards the scenario, seed and
 speed-up to the SITL, and stops both on Ctrl-C, SIGTERM or when either exits, leaving no
@@ -13,6 +14,8 @@ process behind. Exit status: that of the first child to fail, else 0.
 ``--autopilot-arg=ARG`` / ``--sitl-arg=ARG`` (repeatable; write them with ``=`` when ARG starts
 with ``-``) pass ARG on to xcell-autopilot / xcell-sitl unchanged, in order. The Zenoh and
 fleet-clock options are taken directly as well (checked here, passed to the autopilot).
+The log caps (``--log-max-mb``, ``--log-max-files``; see ``sitl.logcap``) go to both, the
+truth-log rate (default 50 Hz, ``--truth-log-full`` every physics step) to the SITL.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import sys
 import time
 
 from autopilot.cli.autopilot import add_fleet_arguments, fleet_settings
+from sitl.logcap import add_cap_arguments, check_cap_arguments
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sitl-arg", action="append", default=[], metavar="ARG",
                     help="argument passed to xcell-sitl (repeatable; --sitl-arg=--flag)")
     add_fleet_arguments(ap)
+    add_cap_arguments(ap)
+    ap.add_argument("--truth-log-hz", type=float, help="SITL truth log rate, Hz (default 50)")
+    ap.add_argument("--truth-log-full", action="store_true", help="SITL truth log at every physics step")
     return ap
 
 
@@ -74,12 +81,18 @@ def child_commands(args) -> tuple[list[str], list[str]]:
         sitl += ["--home", args.home]
     if args.duration is not None:
         sitl += ["--duration", str(args.duration)]
+    caps = ["--log-max-mb", f"{args.log_max_mb:g}", "--log-max-files", str(args.log_max_files)]
+    sitl += caps
+    if args.truth_log_hz is not None:
+        sitl += ["--truth-log-hz", f"{args.truth_log_hz:g}"]
+    if args.truth_log_full:
+        sitl.append("--truth-log-full")
     sitl += args.sitl_arg
     ap = [py, "-m", "autopilot.cli.autopilot", "--instance", str(args.instance),
           "--state-dir", args.state_dir, "--log-dir", args.log_dir]
     for url in args.mavlink:
         ap += ["--mavlink", url]
-    ap += fleet_passthrough(args) + args.autopilot_arg
+    ap += caps + fleet_passthrough(args) + args.autopilot_arg
     return sitl, ap
 
 
@@ -90,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         fleet_settings(args)  # bad Zenoh / fleet options: exit 2 before anything starts
     except ValueError as exc:
         parser.error(str(exc))
+    check_cap_arguments(parser, args)
     sitl_cmd, ap_cmd = child_commands(args)
     stop = {"now": False}
 

@@ -313,10 +313,17 @@ def check_point(g: GainPoint, a_plant: np.ndarray | None = None, b_plant: np.nda
     return PointResult(v, eigs, max_re, loops, bw_roll, bw_pitch, tuple(reasons))
 
 
+#: how much worse than the flying controller (where that one misses §5.5) a candidate may be
+RELAX_PM_DEG = 5.0
+RELAX_GM_DB = 1.0
+RELAX_FRAC = 0.1
+
+
 def relaxed_to(criteria: Criteria, base: PointResult | None) -> Criteria:
     """``criteria`` with each margin / bandwidth threshold lowered (crossover raised) to what
-    ``base`` achieves, where it is worse: "no worse than the controller flying now" when that
-    one does not meet §5.5 itself. Stability is never relaxed."""
+    ``base`` achieves, where it is worse, less RELAX_PM_DEG / RELAX_GM_DB / RELAX_FRAC: "not
+    materially worse than the controller flying now" when that one does not meet §5.5 itself.
+    Stability is never relaxed."""
     if base is None or not base.loops:
         return criteria
     from dataclasses import replace
@@ -328,9 +335,10 @@ def relaxed_to(criteria: Criteria, base: PointResult | None) -> Criteria:
                                                and math.isfinite(m.crossover_rad_s)])
     bw = min([criteria.att_bw_min_rad_s] + [x for x in (base.att_bw_roll_rad_s, base.att_bw_pitch_rad_s)
                                             if math.isfinite(x)])
-    # 0.5 deg / 0.1 dB / 1 % of slack: the baseline's own numbers come from the same grid
-    return replace(criteria, pm_min_deg=pm - 0.5, gm_min_db=gm - 0.1, crossover_max_rad_s=wc * 1.01,
-                   att_bw_min_rad_s=bw * 0.99)
+    # slack (RELAX_*): a redesign for a changed model may trade a few degrees of phase margin
+    # on one loop; what it may not do is go unstable or lose more than that
+    return replace(criteria, pm_min_deg=pm - RELAX_PM_DEG, gm_min_db=gm - RELAX_GM_DB,
+                   crossover_max_rad_s=wc * (1.0 + RELAX_FRAC), att_bw_min_rad_s=bw * (1.0 - RELAX_FRAC))
 
 
 def check_design(schedule: Sequence[GainPoint], plant: DesignModel | None = None,

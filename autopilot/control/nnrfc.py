@@ -1,6 +1,15 @@
-"""NN-RFC attitude loop (XC_RFC_MODE 2): dynamic inversion of the reduced quasi-steady-flap
+"""NN-RFC attitude loop (for XC_RFC_MODE 2): dynamic inversion of the reduced quasi-steady-flap
 model (spec §5.6 Option A) with an RBF network trained by OLS on the inversion's residual as
 the adaptive element, and pseudo-control hedging at the actuator limits.
+
+STATUS: a tested core, NOT wired into the autopilot (XC_RFC_MODE 2 is refused). On the linear
+hover model (tests/test_rfc_nnrfc.py) the inversion with the velocity outer loop is stable and
+tracks, also with 50 % and 70 % cyclic loss of effectiveness, and the adaptive element learns
+no bias on the healthy plant (same tracking as without it); but under a loss of effectiveness
+its closed-loop estimate of the control derivative is biased (it found -15..-65 % for a -50 %
+loss, the regressors rate and command being correlated by the feedback) and its offset term is
+noisy, so it made the tracking worse than the plain inversion. It is not flown until that is
+solved (persistent excitation, or the effectiveness from the identification's A_lon/B_lat).
 
 Choice: Option A (relative degree 1 in the rates after the quasi-steady flap reduction) rather
 than Option B (relative degree 3, needs a1/b1 and their derivatives through the full model):
@@ -75,14 +84,15 @@ class ReducedAxis:
     ctrl: float
     col: float
     side: float = 0.0  # L_v (roll only)
+    tau_s: float = 0.12  # flapping time constant -1/A_a1 (-1/B_b1): the lag of the rate response
 
 
 def reduced_model(a: np.ndarray, b: np.ndarray) -> tuple[ReducedAxis, ReducedAxis]:
     """(pitch, roll) reduced axes from the 11-state A, B (see module docstring)."""
     a_a1, b_b1 = a[9, 9], a[10, 10]
     m_a1, l_b1 = a[7, 9], a[6, 10]
-    pitch = ReducedAxis(-m_a1 * a[9, 7] / a_a1, -m_a1 * b[9, 0] / a_a1, b[7, 2])
-    roll = ReducedAxis(-l_b1 * a[10, 6] / b_b1, -l_b1 * b[10, 1] / b_b1, b[6, 2], a[6, 1])
+    pitch = ReducedAxis(-m_a1 * a[9, 7] / a_a1, -m_a1 * b[9, 0] / a_a1, b[7, 2], 0.0, -1.0 / a_a1)
+    roll = ReducedAxis(-l_b1 * a[10, 6] / b_b1, -l_b1 * b[10, 1] / b_b1, b[6, 2], a[6, 1], -1.0 / b_b1)
     return pitch, roll
 
 
@@ -146,6 +156,9 @@ class NnRfcAttitude:
         self._last50 = None
         self.hedge = [0.0, 0.0]
         self.f_hat = [0.0, 0.0]
+        self._pred_f = [0.0, 0.0]
+        self._dd_f = [0.0, 0.0]
+        self._pred_sum = [0.0, 0.0, 0.0, 0.0]  # interval sums: pred pitch, roll, dd_f lon, lat
 
     def engage(self, euler, pqr, delta_flying: tuple[float, float]) -> None:
         """Start (bumpless) from the flying state and the command flying so far."""
@@ -173,6 +186,15 @@ class NnRfcAttitude:
         th_cmd = att0[1] + ff[1] + max(-amax, min(amax, (g.k_vel * e_uv[0] + g.k_vel_i * z_uv[0]) / G))
         ph_cmd = att0[0] + ff[0] - max(-amax, min(amax, (g.k_vel * e_uv[1] + g.k_vel_i * z_uv[1]) / G))
         # adaptive element: residual of the reduced model at 50 Hz
+        # the reduced model's rate acceleration through the flapping lag (what the rates can
+        # show of the commands so far), and the lagged commands: the residual's regressors
+        if self._prev is not None:
+            pr = self._prev
+            for k, (ax, rate, side) in enumerate(((pitch, q, 0.0), (roll, p, roll.side * v_body))):
+                kk = min(1.0, dt / ax.tau_s)
+                pred = ax.damp * rate + ax.ctrl * pr[2 + k] + ax.col * pr[4] + side
+                self._pred_f[k] += kk * (pred - self._pred_f[k])
+                self._dd_f[k] += kk * (pr[2 + k] - self._dd_f[k])
         self._learn(dt, q, p, pitch, roll, v_body)
         if g.adapt:
             self.pitch_ad.train(self.t)
@@ -212,26 +234,28 @@ class NnRfcAttitude:
         return out[0], out[1]
 
     def _learn(self, dt: float, q: float, p: float, pitch: ReducedAxis, roll: ReducedAxis, v: float) -> None:
-        """50 Hz averages of the rates; the residual of the last 50 Hz interval from their
-        difference against the reduced model driven by the commands of the interval."""
+        """Over intervals of ``learn_steps`` steps: the measured mean rate acceleration (the
+        change of the rates) against the mean of the lagged reduced-model prediction; the
+        residual goes to the networks with the interval's mean rate and lagged command."""
         a = self._acc
+        if a[2] == 0:
+            self._rate0 = (q, p)
         a[0] += q
         a[1] += p
         a[2] += 1
         a[3] += dt
-        if a[2] < self.g.learn_steps or self._prev is None:
+        ps = self._pred_sum
+        ps[0] += self._pred_f[0]
+        ps[1] += self._pred_f[1]
+        ps[2] += self._dd_f[0]
+        ps[3] += self._dd_f[1]
+        if a[2] < self.g.learn_steps:
             return
-        qm, pm, span = a[0] / a[2], a[1] / a[2], a[3]
+        n, span = a[2], a[3]
+        q0, p0 = self._rate0
+        e_q = (q - q0) / span - ps[0] / n
+        e_p = (p - p0) / span - ps[1] / n
+        self.pitch_ad.add((a[0] / n, ps[2] / n), e_q)
+        self.roll_ad.add((a[1] / n, ps[3] / n), e_p)
         self._acc = [0.0, 0.0, 0, 0.0]
-        last = self._last50
-        self._last50 = (qm, pm, self._prev)
-        if last is None or span <= 0.0:
-            return
-        q0, p0, pr = last
-        q_dot = (qm - q0) / span
-        p_dot = (pm - p0) / span
-        dd_lon, dd_lat, dd_col = pr[2], pr[3], pr[4]
-        e_q = q_dot - (pitch.damp * q0 + pitch.ctrl * dd_lon + pitch.col * dd_col)
-        e_p = p_dot - (roll.damp * p0 + roll.ctrl * dd_lat + roll.col * dd_col + roll.side * v)
-        self.pitch_ad.add((q0, dd_lon), e_q)
-        self.roll_ad.add((p0, dd_lat), e_p)
+        self._pred_sum = [0.0, 0.0, 0.0, 0.0]

@@ -20,9 +20,10 @@ No child is ever left behind:
 
 Instance numbers (and with them the ports: HIL UDP 4560+N, SITL control UDP 4660+N, MAVLink
 TCP 5760+10N, MAVLink UDP 14540+N) are handed out by :func:`free_instances`: a number is given
-only if all its ports can be bound now and no other process of this user holds its lock file
-(``<tmp>/xcell-instances-<uid>/N.lock``, an ``flock`` held while the vehicle runs), so parallel
-test runs and scripts on one machine never collide.
+only if all its ports can be bound now and no other process of this user holds the lock files
+of its UDP ports (``<tmp>/xcell-instances-<uid>/udp-<port>.lock``, ``flock`` s held while the
+vehicle runs; N and N+100 share a port, so they exclude each other), so parallel test runs and
+scripts on one machine never collide.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def api_udp_port(instance: int) -> int:
 
 # --- instance allocation ------------------------------------------------------------------------
 
-_held: dict[int, int] = {}  # instance -> fd of its lock file (held by this process)
+_held: dict[int, list[int]] = {}  # instance -> fds of its lock files (held by this process)
 _held_lock = threading.Lock()
 
 
@@ -100,23 +101,34 @@ def ports_free(instance: int) -> bool:
 
 
 def _try_hold(instance: int) -> bool:
-    path = os.path.join(_lock_dir(), f"{instance}.lock")
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return False
-    _held[instance] = fd
+    """Lock the UDP ports of instance N (HIL 4560+N, control 4660+N) by name: instance N's
+    control port is instance N+100's HIL port, so the two exclude each other too."""
+    fds: list[int] = []
+    for port in (hil_port(instance), control_port(instance)):
+        fd = os.open(os.path.join(_lock_dir(), f"udp-{port}.lock"), os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            for f in fds:
+                os.close(f)
+            return False
+        fds.append(fd)
+    _held[instance] = fds
     return True
 
 
-def release_instance(instance: int) -> None:
-    """Give instance N back (its lock file is unlocked); harmless if not held."""
-    with _held_lock:
-        fd = _held.pop(instance, None)
-    if fd is not None:
+def _close_all(fds: list[int]) -> None:
+    for fd in fds:
         os.close(fd)
+
+
+def release_instance(instance: int) -> None:
+    """Give instance N back (its lock files are unlocked); harmless if not held."""
+    with _held_lock:
+        fds = _held.pop(instance, None)
+    if fds is not None:
+        _close_all(fds)
 
 
 def free_instances(n: int, start: int = 20, stop: int = MAX_INSTANCE, exclude: Iterable[int] = ()) -> list[int]:
@@ -137,7 +149,7 @@ def free_instances(n: int, start: int = 20, stop: int = MAX_INSTANCE, exclude: I
             if ports_free(k):
                 got.append(k)
             else:
-                os.close(_held.pop(k))
+                _close_all(_held.pop(k))
     if len(got) < n:
         for k in got:
             release_instance(k)

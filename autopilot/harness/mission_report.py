@@ -90,13 +90,11 @@ def leg_errors(truth: np.ndarray, items: Sequence[MissionItem], reached: Sequenc
 
 
 def horizontal_speed_m_s(truth: np.ndarray) -> np.ndarray:
-    """Ground speed (m/s) of every truth record: the body velocity rotated by the yaw/pitch/roll."""
-    u, v, w = truth["u"], truth["v"], truth["w"]
-    phi, theta, psi = truth["phi"], truth["theta"], truth["psi"]
-    cph, sph, cth, sth, cps, sps = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    vn = cth * cps * u + (sph * sth * cps - cph * sps) * v + (cph * sth * cps + sph * sps) * w
-    ve = cth * sps * u + (sph * sth * sps + cph * cps) * v + (cph * sth * sps - sph * cps) * w
-    return np.hypot(vn, ve)
+    """Ground speed (m/s) at every truth record, from the NED track (central differences)."""
+    t = truth["t_s"]
+    if len(t) < 2:
+        return np.zeros(len(t))
+    return np.hypot(np.gradient(truth["x_n"], t), np.gradient(truth["y_e"], t))
 
 
 def plot_report(out_dir: str, truth: np.ndarray | None, items: Sequence[MissionItem], frame: LocalFrame,

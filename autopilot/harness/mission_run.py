@@ -342,8 +342,7 @@ def _plots(out_dir: str, plan: MissionPlan, rec: FlightRecord, header: dict | No
         return []
     if truth is None and rec.track:  # --connect: the vehicle's own estimate, its EKF origin ~ home
         a = np.array(rec.track)
-        truth = np.zeros(len(a), dtype=[(n, "<f8") for n in ("t_s", "x_n", "y_e", "z_d", "u", "v", "w",
-                                                               "phi", "theta", "psi")])
+        truth = np.zeros(len(a), dtype=[(n, "<f8") for n in ("t_s", "x_n", "y_e", "z_d")])
         truth["t_s"], truth["x_n"], truth["y_e"], truth["z_d"] = a.T
     title = (f"{os.path.basename(summary['file'])}: "
              f"{'completed' if summary['completed'] else 'NOT completed'}, max cross-track "

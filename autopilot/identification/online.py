@@ -38,6 +38,7 @@ from .signals import (
     INPUT_INDEX,
     INPUT_LIMITS,
     INPUT_NAMES,
+    INPUT_STD_FLOORS,
     OUTPUT_INDEX,
     OUTPUT_LIMITS,
     OUTPUT_NAMES,
@@ -51,7 +52,13 @@ STATUSES = ("learning", "valid", "hold", "unexcited", "invalid")
 
 @dataclass(frozen=True)
 class IdentifierConfig:
-    """Settings of the identifier (defaults: the thesis' values, spec §2.3-§2.6, §3).
+    """Settings of the identifier. The defaults are the thesis' values (spec §2.3-§2.6, §3)
+    except three, chosen on the offline experiment (docs/identification-results.md) and
+    documented in the closing note: inputs normalised to a small common std (normalize=0.01:
+    the raw inputs differ by five orders of magnitude, u against a1, which is the "matrix
+    ill-conditioning caused by input vector scaling" the thesis blames), a goal relative to
+    the target's variance as well as the absolute one (goal_rel=1e-3), and at most 40 neurons
+    (max_neurons; bounds the cost per update). :meth:`thesis` gives the literal settings.
 
     method: "dm", "mdm" or "rls"; window: moving-window length L in 50 Hz samples (the thesis
     uses 50, 100, 150; any 10..1000 is accepted); outputs: the output channels to identify.
@@ -77,9 +84,9 @@ class IdentifierConfig:
     outputs: tuple[str, ...] = OUTPUT_NAMES
     goal: float = 1e-7
     goal_r_dot: float = 1e-5
-    goal_rel: float | None = None
+    goal_rel: float | None = 1e-3
     spread: float = SQRT_LN2
-    max_neurons: int | None = None
+    max_neurons: int | None = 40
     retrain_mse: float | None = None
     retrain_factor: float = 10.0
     retrain_growth: float = 2.0
@@ -90,7 +97,7 @@ class IdentifierConfig:
     subtract_f0: bool = False
     forgetting: float | None = None
     min_samples: int = 10
-    normalize: float | None = None
+    normalize: float | None = 0.01
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -116,6 +123,14 @@ class IdentifierConfig:
             raise ValueError("forgetting must be in (0, 1) or None")
         if not 3 <= self.min_samples <= self.window:
             raise ValueError("min_samples must be in 3..window")
+
+    @classmethod
+    def thesis(cls, **changes) -> IdentifierConfig:
+        """The thesis' literal settings (spec §2.3-§2.6): raw inputs, absolute goals only,
+        networks up to the window size, the absolute 1e-5 validation threshold."""
+        kw = dict(goal_rel=None, max_neurons=None, normalize=None, retrain_mse=1e-5)
+        kw.update(changes)
+        return cls(**kw)
 
     def but(self, **changes) -> IdentifierConfig:
         return replace(self, **changes)
@@ -203,6 +218,7 @@ class OnlineIdentifier:
         self._out_idx = np.array([OUTPUT_INDEX[o] for o in cfg.outputs])
         self._in_lim = np.array(INPUT_LIMITS)
         self._out_lim = np.array(OUTPUT_LIMITS)
+        self._std_floor = np.array(INPUT_STD_FLOORS)
         L = cfg.window
         self._u = np.zeros((L, len(INPUT_NAMES)))
         self._y = np.zeros((L, len(OUTPUT_NAMES)))
@@ -309,7 +325,7 @@ class OnlineIdentifier:
             if retrain:
                 if d2 is None:
                     if cfg.normalize is not None:
-                        scale = cfg.normalize / np.maximum(xt.std(axis=0), 1e-12)
+                        scale = cfg.normalize / np.maximum(xt.std(axis=0), self._std_floor[active])
                         xs_all = xt * scale
                     else:
                         scale, xs_all = None, xt

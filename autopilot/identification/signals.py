@@ -41,6 +41,10 @@ OUTPUT_ROW = {"u_dot": 0, "v_dot": 1, "w_dot": 2, "p_dot": 6, "q_dot": 7, "r_dot
 #: plausibility bounds per input (|value| above is a saturated / broken sensor sample)
 INPUT_LIMITS: tuple[float, ...] = (60.0, 60.0, 60.0, 20.0, 20.0, 20.0, 3.2, 1.6, 0.6, 0.6,
                                    1.0, 1.0, 1.0, 1.0, 1.5)
+#: per-input floor of the std used to normalise a window (input normalisation never amplifies
+#: a barely excited input above what this much variation would give): m/s, rad/s, rad, rad, rad, -
+INPUT_STD_FLOORS: tuple[float, ...] = (1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-5, 1e-5,
+                                       1e-5, 1e-5, 1e-5, 1e-5, 1e-5)
 #: plausibility bounds per output
 OUTPUT_LIMITS: tuple[float, ...] = (200.0, 200.0, 200.0, 500.0, 500.0, 500.0, 50.0, 50.0)
 

@@ -25,6 +25,8 @@ and its own ``.tlog`` (one file per link, both directions, sim-time stamps; see
 ``select`` over all of them.  A TCP client that disconnects, resets or stops reading is
 closed and removed without affecting the others; a slow TCP reader gets whole frames queued
 up to ``max_tcp_out_bytes``, beyond which frames are dropped (``tx_dropped``).
+MAVLink 2 signing (:meth:`LinkManager.set_signing`, policy in :mod:`autopilot.mavlink.signing`)
+configures every link's parser and encoder; frames it refuses are counted in ``sign_rejected``.
 """
 
 from __future__ import annotations
@@ -486,6 +488,8 @@ class LinkManager:
         self.on_message: Callable[[Link, Any], None] | None = None
         #: MAVLink 2 signing policy of every link (None: no signing; see :meth:`set_signing`)
         self.signing: Any = None
+        #: optional sitl.logcap.LogCap of log_dir, checked at tlog flushes (open tlogs kept)
+        self.log_cap: Any = None
 
     # -- set-up ---------------------------------------------------------------------------
     def add_url(self, url: str) -> TcpServer | UdpLink:
@@ -653,6 +657,10 @@ class LinkManager:
             for lk in self._links:
                 if lk.tlog is not None:
                     lk.tlog.flush()
+            cap = self.log_cap
+            if cap is not None:
+                cap.keep = {str(lk.tlog.path.resolve()) for lk in self._links if lk.tlog is not None}
+                cap.check(now_s)
         self._reap()
 
     def close(self) -> None:

@@ -692,9 +692,10 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
     ("SID_WAVEFORM", I8, 0, 0, 2, "", "Excitation waveform",
      {"values": {0: "3211", 1: "Doublet", 2: "Chirp"}}),
     ("SID_T_UNIT", F, 0.3, 0.01, 10.0, "s", "Unit interval of the 3211 and the doublet"),
-    ("XC_SID_OPENLOOP", I8, 1, 0, 1, "", "Feedback on the excited axis during SYSTEMID: 1 the "
-     "controller's output on that axis is frozen at the start (open loop, as the thesis flew), "
-     "0 the waveform is added to the live controller output (closed loop)",
+    ("XC_SID_OPENLOOP", I8, 0, 0, 1, "", "Feedback on the excited axis during SYSTEMID: 0 the "
+     "waveform is added to the live controller output (closed loop, default), 1 the "
+     "controller's output on that axis is frozen at its fade-in average for the recording (open "
+     "loop, as the thesis flew; a hovering X-Cell drifts and pitches without it)",
      {"values": {0: "Closed loop", 1: "Open loop on the excited axis"}}),
     # --- online identification (autopilot/identification_live.py) -----------------------------
     ("XC_ID_ENABLE", I8, 1, 0, 1, "", "Online identification of the stability and control "

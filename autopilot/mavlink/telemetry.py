@@ -166,8 +166,9 @@ MODE_LIST: tuple[str, ...] = tuple(sorted(MODES, key=MODES.get))
 
 #: modes whose controllers use the z / xy position loops (SYS_STATUS "enabled" bits)
 Z_CONTROL_MODES = frozenset({"ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD",
-                             "BRAKE"})
-XY_CONTROL_MODES = frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE"})
+                             "BRAKE", "SYSTEMID"})
+XY_CONTROL_MODES = frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE",
+                              "SYSTEMID"})  # SYSTEMID holds its start point while it excites
 
 S = MAV  # short alias for the sensor bit names below
 SENSOR_GYRO = S.MAV_SYS_STATUS_SENSOR_3D_GYRO

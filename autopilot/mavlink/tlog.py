@@ -8,6 +8,9 @@ Only complete frames are written (received garbage is not logged).
 
 The file is opened in append mode: a second run into the same directory adds its records
 after the first run's (pymavlink reads concatenated tlogs; the timestamps restart).
+The log directory is bounded like the truth logs' (``sitl.logcap``: ``--log-max-mb``,
+``--log-max-files``, oldest first): ``xcell-autopilot`` applies the cap before it opens its
+tlogs and every minute of sim time after (:attr:`LinkManager.log_cap`; open tlogs are kept).
 """
 
 from __future__ import annotations

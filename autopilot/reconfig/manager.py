@@ -11,8 +11,10 @@ estimated model is compared with the one the flying gains were designed from; wh
 moved by more than ``XC_RFC_THRESH`` (relative; a fifth of it after a fault detection) -- a
 redesign job (:func:`autopilot.reconfig.redesign.redesign_job`:
 LQR + §5.5 checks relative to the flying gains) goes to the worker thread with a frozen copy
-of the model. Its result is applied at exactly ``apply_delay_s`` of sim time after the
-submission (the loop waits for it if it is late -- in lockstep that only slows the simulation),
+of the model (a spawned worker process by default: its CPU never holds the control loop's GIL).
+Its result is applied at exactly ``apply_delay_s`` (5 s) of sim time after the submission (the
+loop waits for it if it is late -- in lockstep that only slows the simulation; at real time a
+job takes 0.5-3 s of CPU on a 2-core machine, so 5 s leaves room),
 so a fixed-seed lockstep run swaps at the same step whatever the machine's speed. A rejected
 redesign (CARE failure, non-finite model, a check failing) is announced by STATUSTEXT and the
 flying controller stays.
@@ -25,11 +27,12 @@ it. After the swap the new gains act on the same error, so the transient is that
 closed loop from the current state (no step input).
 
 Fault monitor (:class:`autopilot.reconfig.monitor.FaultMonitor`) on the rotor-state observer's
-innovations (paused while the guidance commands more than ``manoeuvre_acc_m_s2``: a manoeuvre
-is not a fault): learns its healthy band in the first seconds of flight after take-off, announces
-"fault" / "cleared" / "accommodated" (STATUSTEXT, Zenoh ``xcell/<sysid>/reconfig``); a fault
-restarts the estimate gate's stability counts (re-identification from post-fault data) and
-lowers the redesign threshold so the redesign follows the new estimates.
+innovations (paused while the guidance commands more than ``manoeuvre_acc_m_s2`` or turns onto
+a track, and ``manoeuvre_hold_s`` after: a manoeuvre is not a fault): learns its healthy band
+in the first seconds of flight after take-off, announces "fault" / "cleared" / "accommodated"
+(STATUSTEXT, Zenoh ``xcell/<sysid>/reconfig``); a fault restarts the estimate gate's
+stability counts (re-identification from post-fault data) and lowers the redesign threshold
+so the redesign follows the new estimates.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ class Reconfigurator:
                  speeds: Sequence[float] = DEFAULT_SPEEDS, gate: GateConfig | None = None,
                  monitor: MonitorConfig | None = None, threshold: float = 0.1,
                  check_period_s: float = 0.5,
-                 apply_delay_s: float = 2.0, job=redesign_job) -> None:
+                 apply_delay_s: float = 5.0, job=redesign_job, worker_kind: str = "process") -> None:
         self.speeds = tuple(speeds)
         self.weights = weights
         self.estimated = EstimatedDesignModel(nominal, self.speeds, gate or GateConfig())
@@ -65,6 +68,7 @@ class Reconfigurator:
         self.check_period_s = check_period_s
         self.apply_delay_s = apply_delay_s
         self.job = job
+        self.worker_kind = worker_kind
         self.mode = 0
         self._refused_mode: int | None = None
         self._worker: RedesignWorker | None = None
@@ -79,6 +83,8 @@ class Reconfigurator:
         self.reject_holdoff_s = 10.0
         #: the monitor pauses while the commanded acceleration exceeds this (m/s^2)
         self.manoeuvre_acc_m_s2 = 0.3
+        self.manoeuvre_hold_s = 3.0  # ... and for this long after
+        self._manoeuvre_until = 0.0
         self._after_fault = False
         self._live = None
         self._flight = None
@@ -180,7 +186,7 @@ class Reconfigurator:
             return
         model = self.estimated.frozen()
         if self._worker is None:
-            self._worker = RedesignWorker()
+            self._worker = RedesignWorker(self.worker_kind)
         self._key += 1
         self._worker.submit(self._key, self.job, model, self.weights(), self.speeds,
                             list(proc.flight.ctl.schedule))
@@ -207,8 +213,11 @@ class Reconfigurator:
         if mon.state == "idle" and fl.phase == "fly":
             mon.start(t_s)
         acc = getattr(fl, "_acc_ff", (0.0, 0.0, 0.0))
-        if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > self.manoeuvre_acc_m_s2:
-            return  # the guidance is accelerating the vehicle: the nominal prediction is off anyway
+        if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > self.manoeuvre_acc_m_s2 \
+                or getattr(fl, "_turning_to_track", False):
+            self._manoeuvre_until = t_s + self.manoeuvre_hold_s
+        if t_s < self._manoeuvre_until:
+            return  # a manoeuvre (and the vehicle's lag behind it): not evidence of a fault
         ev = mon.update(t_s, obs.est.innovation[:6])
         if ev is None:
             return

@@ -56,14 +56,38 @@ def redesign_job(model: DesignModel, weights: LqrWeights, speeds: Sequence[float
     return RedesignOutcome(tuple(sched), "ok", res)
 
 
-class RedesignWorker:
-    """A daemon thread running submitted jobs in order. ``submit(key, fn, *args)``;
-    ``result(key, timeout_s)`` blocks until that job is done (None on timeout)."""
+def _guarded(fn, *args):
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001 -- a job must never kill the worker
+        return RedesignOutcome(None, f"redesign crashed: {type(exc).__name__}: {str(exc)[:50]}")
 
-    def __init__(self) -> None:
-        self._q: queue.Queue = queue.Queue()
+
+class RedesignWorker:
+    """Runs submitted jobs in order, off the control thread. ``submit(key, fn, *args)``;
+    ``result(key, timeout_s)`` blocks until that job is done (None on timeout).
+
+    ``kind`` "process" (default): one spawned worker process (its CPU never holds the control
+    loop's GIL: scripts/bench_rfc_redesign.py measured a thread worker pushing the 400 Hz
+    loop's p99 lateness from 10 to 79 ms on a loaded 2-core machine); ``fn`` and its arguments
+    must pickle (module-level functions, frozen models). "thread": a daemon thread (tests, or
+    jobs that do not pickle)."""
+
+    def __init__(self, kind: str = "process") -> None:
+        if kind not in ("process", "thread"):
+            raise ValueError("kind must be 'process' or 'thread'")
+        self.kind = kind
         self._done: dict = {}
         self._cv = threading.Condition()
+        self._futures: dict = {}
+        self._pool = None
+        if kind == "process":
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            return
+        self._q: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="xcell-rfc-redesign", daemon=True)
         self._thread.start()
 
@@ -73,26 +97,45 @@ class RedesignWorker:
             if item is None:
                 return
             key, fn, args = item
-            try:
-                out = fn(*args)
-            except Exception as exc:  # noqa: BLE001 -- a job must never kill the worker
-                out = RedesignOutcome(None, f"redesign crashed: {type(exc).__name__}: {str(exc)[:50]}")
+            out = _guarded(fn, *args)
             with self._cv:
                 self._done[key] = out
                 self._cv.notify_all()
 
     def submit(self, key, fn, *args) -> None:
+        if self._pool is not None:
+            try:
+                self._futures[key] = self._pool.submit(_guarded, fn, *args)
+            except Exception as exc:  # noqa: BLE001 -- a dead pool or an unpicklable job
+                self._futures[key] = RedesignOutcome(None, f"redesign not started: {type(exc).__name__}")
+            return
         self._q.put((key, fn, args))
 
     def result(self, key, timeout_s: float = 60.0):
+        if self._pool is not None:
+            fut = self._futures.pop(key, None)
+            if fut is None or isinstance(fut, RedesignOutcome):
+                return fut
+            try:
+                return fut.result(timeout_s)
+            except TimeoutError:
+                return None
+            except Exception as exc:  # noqa: BLE001 -- the worker died or the result did not pickle
+                return RedesignOutcome(None, f"redesign failed: {type(exc).__name__}")
         with self._cv:
             if not self._cv.wait_for(lambda: key in self._done, timeout_s):
                 return None
             return self._done.pop(key)
 
     def ready(self, key) -> bool:
+        if self._pool is not None:
+            fut = self._futures.get(key)
+            return fut is not None and (isinstance(fut, RedesignOutcome) or fut.done())
         with self._cv:
             return key in self._done
 
     def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            return
         self._q.put(None)

@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--loss-timeout", type=float, default=10.0)
     ap.add_argument("--startup-timeout", type=float, default=120.0, help="wall s to wait for the first tick")
     ap.add_argument("--max-mission-s", type=float, default=600.0)
-    ap.add_argument("--speedup", type=float, default=float("nan"), help="(recorded in the summary only)")
+    ap.add_argument("--speedup", type=float, default=None,
+                    help="the vehicles' --speedup, recorded in the summary (default: unknown, null)")
     return ap
 
 
