@@ -5,10 +5,14 @@ the 15 identification inputs (body u v w, p q r, phi theta, the observer's a1 b1
 applied blade pitches, throttle) into a preallocated batch; every ``batch`` rows (0.1 s) the
 batch goes to the worker in one message. :meth:`poll` applies the worker's results at a
 **fixed sim-time delay**: the table computed from the samples up to t is applied when sim
-time reaches t + ``delay_s`` (0.5 s). If a due table has not arrived yet the loop waits for it
--- in lockstep that only slows the simulation; in real time the worker runs ~10x faster than
-needed so the wait never happens -- so a fixed-seed lockstep run gives identical estimates at
-any speed-up and never a table computed from more data than its time says.
+time reaches t + ``delay_s`` (0.5 s). The tables' *content* depends only on the sample
+stream (identical at any speed-up for a fixed-seed lockstep run), and so does the time each is
+applied as long as the worker keeps within ``delay_s`` of sim time (it needs ~4 ms of CPU per
+0.1 s batch with RLS on a quiet core: ~25x margin in real time). If a due table is not there,
+the loop waits at most ``max_wait_s`` (2 ms) and goes on; the table is applied at the first
+later step it has arrived by and counted in ``late_tables`` -- an overloaded machine delays
+the estimates, never the 400 Hz loop. ``max_wait_s=None`` waits instead (strictly fixed
+application times; tests). A table is never computed from data newer than its ``t_s``.
 
 Worker side (:func:`process_batch`, in a separate *process*: its CPU never holds the control
 loop's GIL): 400 -> 50 Hz decimation (:class:`autopilot.identification.Decimator`), outputs by
@@ -56,6 +60,10 @@ MAVLINK_NAMES = {d.name: d.mavlink for d in DERIVATIVES}
 DT_50HZ = 0.02
 #: longest wait (wall s) for a due result before the worker is given up (dead or hung)
 WORKER_TIMEOUT_S = 120.0
+#: the control loop waits at most this long (wall s) for a due result, then goes on (the
+#: result is applied at the first later step it is in by): the 400 Hz loop is never held
+#: up by an overloaded worker; None waits until it comes (strictly fixed application times)
+MAX_WAIT_S = 0.002
 
 
 class Gate:
@@ -104,11 +112,8 @@ def process_batch(ws: WorkerState, t_s: np.ndarray, rows: np.ndarray) -> Derivat
     than 20 ms today, see the note of issue 10). Returns the gated table (None before the
     first)."""
     added = False
-    for k in range(len(t_s)):
-        d = ws.dec.push(rows[k])
-        if d is None:
-            continue
-        ws.hist.append((float(t_s[k]), d.copy()))
+    for tk, d in _decimate(ws.dec, t_s, rows):
+        ws.hist.append((tk, d))
         if len(ws.hist) < 3:
             continue
         (t0, x0), (t1, x1), (t2, x2) = ws.hist
@@ -120,6 +125,29 @@ def process_batch(ws: WorkerState, t_s: np.ndarray, rows: np.ndarray) -> Derivat
     if added:
         ws.table = ws.gate.apply(ws.ident.update())
     return ws.table
+
+
+def _decimate(dec: Decimator, t_s: np.ndarray, rows: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """The 50 Hz (time, sample) pairs a batch gives: :meth:`Decimator.push` row by row, or --
+    the same filter, state and emission phase (transposed direct form II second-order
+    sections, as scipy's ``sosfilt``) -- in one vectorised call when the batch is finite and the
+    filter has started (40 ``push`` calls cost ~10x more). Uses the Decimator's state
+    attributes ``_z``, ``_k``, ``_bad``: a ``push_batch`` in the core would replace this."""
+    from scipy.signal import sosfilt
+
+    n = len(t_s)
+    if dec._z is not None and not dec._bad and bool(np.all(np.isfinite(rows))):
+        y, dec._z = sosfilt(dec.sos, rows, axis=0, zi=dec._z)
+        k0 = dec._k
+        dec._k += n
+        first = (-k0) % dec.factor
+        return [(float(t_s[i]), y[i].copy()) for i in range(first, n, dec.factor)]
+    out = []
+    for k in range(n):
+        d = dec.push(rows[k])
+        if d is not None:
+            out.append((float(t_s[k]), d))
+    return out
 
 
 def _worker_main(conn, cfg_kwargs: dict, ci_max_frac: float) -> None:
@@ -134,7 +162,10 @@ def _worker_main(conn, cfg_kwargs: dict, ci_max_frac: float) -> None:
         seq, t_end, t_s, rows = msg
         table = process_batch(ws, t_s, rows)
         samples, ws.samples = ws.samples, []
-        conn.send((seq, t_end, None if table is None else _table_to_wire(table), samples))
+        try:
+            conn.send((seq, t_end, None if table is None else _table_to_wire(table), samples))
+        except (BrokenPipeError, EOFError, OSError):
+            return  # the autopilot has closed its end
 
 
 def _table_to_wire(table: DerivativeTable) -> tuple:
@@ -154,7 +185,8 @@ class LiveIdentification:
     def __init__(self, cfg: IdentifierConfig | None = None, delay_s: float = 0.5, batch: int = 40,
                  worker: str = "process", estimates_path: str | Path | None = None,
                  samples_path: str | Path | None = None, ci_max_frac: float = 0.25,
-                 reference: Callable[[float], dict] | None = None) -> None:
+                 reference: Callable[[float], dict] | None = None,
+                 max_wait_s: float | None = MAX_WAIT_S) -> None:
         self.cfg = cfg or IdentifierConfig(method="rls")  # XC_ID_METHOD's default
         self.delay_s = float(delay_s)
         self.batch = int(batch)
@@ -168,8 +200,11 @@ class LiveIdentification:
         self._callbacks: list[Callable[[DerivativeTable], None]] = []
         self.reference = reference
         self.condition_speed_m_s = 0.0
-        self.waits = 0  # times the loop waited for a due table
+        self.waits = 0  # times the loop waited (max_wait_s None) for a due table
         self.applied = 0
+        self.max_wait_s = max_wait_s
+        self.late_tables = 0  # tables applied after their due step (the worker was behind)
+        self._late_seq: set[int] = set()
         self._ws = None
         self._proc = None
         self._conn = None
@@ -218,13 +253,23 @@ class LiveIdentification:
         self._pending.append((seq, t_end))
 
     def poll(self, t_s: float) -> DerivativeTable | None:
-        """Apply every result due at sim time ``t_s`` (waiting for a due one); returns the
-        table now in force."""
+        """Apply every result due at sim time ``t_s``; returns the table now in force. A due
+        result not there yet is waited for up to ``max_wait_s`` (None: until it comes), then
+        left pending -- applied at the first later step it has arrived by, counted in
+        ``late_tables``."""
         while self._pending and self._pending[0][1] + self.delay_s <= t_s:
             seq, _ = self._pending[0]
-            if seq not in self._results and not self._receive(seq):
-                self._pending.popleft()  # worker died: skip
-                continue
+            if seq not in self._results:
+                got = self._receive(seq)
+                if got is None:  # not yet: the loop goes on
+                    self._late_seq.add(seq)
+                    break
+                if not got:
+                    self._pending.popleft()  # worker died: skip
+                    continue
+            if seq in self._late_seq:
+                self._late_seq.discard(seq)
+                self.late_tables += 1
             self._pending.popleft()
             t_end, wire, samples = self._results.pop(seq)
             self._write_samples(samples)
@@ -232,18 +277,26 @@ class LiveIdentification:
                 self._apply(_table_from_wire(wire), t_s)
         return self._latest
 
-    def _receive(self, seq: int) -> bool:
+    def _receive(self, seq: int) -> bool | None:
+        """Read results until ``seq``'s is in: True; worker gone: False; still computing after
+        ``max_wait_s``: None."""
         conn = self._conn
         if conn is None:
             return False
         waited = False
         while seq not in self._results:
             if not conn.poll(0.0):
-                waited = True
-                t_end = time.monotonic() + WORKER_TIMEOUT_S  # the worker's start-up included
-                while not conn.poll(0.5):
-                    if (self._proc is not None and not self._proc.is_alive()) or time.monotonic() > t_end:
-                        return False
+                if self.max_wait_s is not None:
+                    if not conn.poll(self.max_wait_s):
+                        if self._proc is not None and not self._proc.is_alive():
+                            return False
+                        return None
+                else:
+                    waited = True
+                    t_end = time.monotonic() + WORKER_TIMEOUT_S  # the worker's start-up included
+                    while not conn.poll(0.5):
+                        if (self._proc is not None and not self._proc.is_alive()) or time.monotonic() > t_end:
+                            return False
             try:
                 s, t_end, wire, samples = conn.recv()
             except (EOFError, OSError):

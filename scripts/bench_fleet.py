@@ -72,6 +72,11 @@ def fly(mission: Path, count: int, transport: str, speedup: float, work: Path) -
     t, w = log["t_s"], log["wall_t_s"]
     k0 = next((i for i, p in enumerate(log["phase"]) if p != "connect"), 0)
     flight_ratio = (t[-1] - t[k0]) / max(1e-9, w[-1] - w[k0]) if len(t) > k0 + 1 else float("nan")
+    if summary["result"] != "completed":  # say why (e.g. a vehicle that could not bind its ports)
+        for f in sorted((work / "logs").glob("vehicle-*.stderr")):
+            print(f"  {f.name}: ...{f.read_text(errors='replace')[-600:]}", file=sys.stderr)
+        for lost in summary["vehicles_lost"]:
+            print(f"  lost: {lost}", file=sys.stderr)
     return {"count": count, "transport": transport, "speedup": speedup, "result": summary["result"],
             "sim_s": summary["sim_s"], "loop_wall_s": summary["wall_s"], "process_wall_s": round(total_wall, 2),
             "ratio_overall": round(summary["sim_s"] / total_wall, 3), "ratio_flight": round(flight_ratio, 3),

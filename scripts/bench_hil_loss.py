@@ -27,6 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 from benchlib import machine_info  # noqa: E402
 
+from autopilot.harness.link import LinkError  # noqa: E402
 from autopilot.harness.vehicle import SimVehicle  # noqa: E402
 
 HOVER_ALT_M = 10.0
@@ -57,17 +58,28 @@ def scenario_text(loss: float, duplicate: float, delay_ms: float, reorder: bool)
 def hover_run(run_dir: str, loss: float, hold_s: float, seed: int = 3, duplicate: float = 0.0,
               delay_ms: float = 0.0, reorder: bool = False) -> dict:
     """One take-off, hover and stop; returns the figures (see the module docstring)."""
-    v = SimVehicle.start(run_dir, seed=seed, scenario_text=scenario_text(loss, duplicate, delay_ms, reorder),
-                         wall_timeout_s=180.0)
+    for attempt in range(3):  # another program may grab a port between the check and the bind
+        try:
+            v = SimVehicle.start(os.path.join(run_dir, f"try{attempt}"), seed=seed,
+                                 scenario_text=scenario_text(loss, duplicate, delay_ms, reorder),
+                                 wall_timeout_s=180.0)
+            break
+        except LinkError as exc:
+            if "Address already in use" not in str(exc) or attempt == 2:
+                raise
     try:
-        _h, tr0 = v.truth()
-        start = np.array([tr0["x_n"][-1], tr0["y_e"][-1], tr0["z_d"][-1]])
         v.set_mode("GUIDED")
         v.arm()
+        _h, tr0 = v.truth()  # parked: where the take-off starts
+        while not len(tr0):
+            v.wait_sim(0.2)
+            _h, tr0 = v.truth()
+        start = np.array([tr0["x_n"][-1], tr0["y_e"][-1], tr0["z_d"][-1]])
         v.takeoff(HOVER_ALT_M)
-        v.wait_sim(3.0)  # settle after the climb
+        slow = 60.0 + 60.0 * hold_s  # wall-clock safety net: a loaded box may run far below real time
+        v.wait_sim_until(v.sim_s + 3.0, wall_timeout_s=slow)  # settle after the climb
         t0, w0 = v.sim_s, time.monotonic()
-        v.wait_sim(hold_s)
+        v.wait_sim_until(t0 + hold_s, wall_timeout_s=slow)
         t1, w1 = v.sim_s, time.monotonic()
         status = v.sitl_status()
     finally:
@@ -99,26 +111,30 @@ def main(argv: list[str] | None = None) -> int:
     if any(not 0.0 <= x <= 0.5 for x in losses):
         ap.error("--loss must be in 0..0.5")
     base = args.run_dir or tempfile.mkdtemp(prefix="bench_hil_loss_")
+    machine = machine_info()
+    if not args.json:
+        m = machine
+        print(f"HIL link loss vs hover error: 10 m hover, {args.hold:g} s of sim time each, seed {args.seed}, "
+              f"lockstep --speedup 0; duplicate {args.duplicate:g}, delay {args.delay_ms:g} ms"
+              f"{', reorder' if args.reorder else ''}")
+        print(f"machine: {m['cpu_model']}, {m['cores_usable']} cores usable, load {m.get('loadavg_start')}, "
+              f"{m['date_utc']}")
+        print(f"{'loss':>6} {'horiz rms':>10} {'horiz max':>10} {'vert rms':>9} {'vert max':>9} "
+              f"{'sim/wall':>9} {'stale answers':>13}", flush=True)
     rows = []
     for loss in losses:
-        rows.append(hover_run(os.path.join(base, f"loss{loss:g}"), loss, args.hold, args.seed, args.duplicate,
-                              args.delay_ms, args.reorder))
-    result = {"machine": machine_info(), "hold_s": args.hold, "runs": rows,
+        r = hover_run(os.path.join(base, f"loss{loss:g}"), loss, args.hold, args.seed, args.duplicate,
+                      args.delay_ms, args.reorder)
+        rows.append(r)
+        if not args.json:
+            print(f"{r['loss'] * 100:5.1f}% {r['horiz_rms_m']:9.3f}m {r['horiz_max_m']:9.3f}m "
+                  f"{r['vert_rms_m']:8.3f}m {r['vert_max_m']:8.3f}m {r['sim_per_wall']:9.2f} "
+                  f"{r['sitl_link'].get('stale', 0):13d}", flush=True)
+    result = {"machine": machine, "hold_s": args.hold, "runs": rows,
               "command": " ".join([os.path.basename(sys.executable), *sys.argv])}
     if args.json:
         print(json.dumps(result))
         return 0
-    m = result["machine"]
-    print(f"HIL link loss vs hover error: 10 m hover, {args.hold:g} s of sim time each, seed {args.seed}, "
-          f"lockstep --speedup 0; duplicate {args.duplicate:g}, delay {args.delay_ms:g} ms"
-          f"{', reorder' if args.reorder else ''}")
-    print(f"machine: {m['cpu_model']}, {m['cores_usable']} cores usable, load {m.get('loadavg_start')}, "
-          f"{m['date_utc']}")
-    print(f"{'loss':>6} {'horiz rms':>10} {'horiz max':>10} {'vert rms':>9} {'vert max':>9} "
-          f"{'sim/wall':>9} {'stale answers':>13}")
-    for r in rows:
-        print(f"{r['loss'] * 100:5.1f}% {r['horiz_rms_m']:9.3f}m {r['horiz_max_m']:9.3f}m {r['vert_rms_m']:8.3f}m "
-              f"{r['vert_max_m']:8.3f}m {r['sim_per_wall']:9.2f} {r['sitl_link'].get('stale', 0):13d}")
     ref = rows[0]
     for r in rows[1:]:
         print(f"  {r['loss'] * 100:.0f}% / {ref['loss'] * 100:.0f}%: horizontal RMS x"

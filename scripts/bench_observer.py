@@ -84,8 +84,8 @@ def bench_push(seconds: float) -> dict:
     try:
         for k in range(n):
             due = start + k * 0.0025
-            while pc() < due:
-                pass
+            if due > pc():
+                time.sleep(due - pc())
             t0 = pc()
             live.push(k * 0.0025, rows[k])
             live.poll(k * 0.0025)
@@ -104,7 +104,7 @@ def bench_lateness(seconds: float, id_enable: int, instance: int, root: str) -> 
     v = bv.VehicleProcs(instance, 1.0, 0, root, registry)
     try:
         bv.launch([v], pause_autopilots=True)
-        link = bv.Link(instance, time.monotonic() + 120.0 + 3.0 * seconds, speedup=1.0)
+        link = bv.Link(instance, time.monotonic() + 300.0 + 5.0 * seconds, speedup=1.0)
         link.set_rates()
         mav = link.MAV
         for name, val in (("XC_ID_ENABLE", id_enable), ("SID_WAVEFORM", 2), ("SID_T_REC", seconds),

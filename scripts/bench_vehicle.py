@@ -6,7 +6,8 @@ Measures in one run:
 * the machine (CPU model, cores, Python, platform, date, load average before and after);
 * **one flight at --speedup 0** (lockstep, as fast as the pair can run): a pymavlink client on
   TCP 127.0.0.1:5760+10N flies GUIDED, arm (retried until accepted), NAV_TAKEOFF
-  ``--takeoff-alt`` m (retried while it answers TEMPORARILY_REJECTED during the rotor run-up),
+  ``--takeoff-alt`` m (sent right after arming: accepted during the rotor run-up, the climb
+  starts when the rotor is at speed; the "rotor run-up" phase ends at lift-off),
   a ``--hover-seconds`` hover, a ``--leg-m`` leg north at ``--leg-speed`` m/s
   (MAV_CMD_DO_CHANGE_SPEED, then SET_POSITION_TARGET_LOCAL_NED in LOCAL_POSITION_NED
   coordinates, i.e. from the EKF origin) and MAV_CMD_NAV_LAND until the HEARTBEAT armed bit
@@ -440,7 +441,8 @@ class Link:
             self.wait_sim(self.sim_s + 1.0, "arming retry")
 
     def take_off(self, alt_m: float, sim_timeout_s: float = 40.0) -> int:
-        """NAV_TAKEOFF, retried every sim second while TEMPORARILY_REJECTED (rotor running up)."""
+        """NAV_TAKEOFF (accepted during the rotor run-up: IN_PROGRESS); retried every sim second
+        while an older vehicle answers TEMPORARILY_REJECTED."""
         t0 = self.sim_s
         tries = 0
         while True:
@@ -514,9 +516,10 @@ def fly_profile(link: Link, s: argparse.Namespace, cpu: CpuMeter) -> dict:
         link.set_mode("GUIDED")
         out["arm_tries"] = link.arm()
         clock.mark("guided+arm")
-        out["takeoff_tries"] = link.take_off(s.takeoff_alt)
-        clock.mark("rotor run-up")
         z_ground = link.wait_local().z
+        out["takeoff_tries"] = link.take_off(s.takeoff_alt)
+        link.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < z_ground - 0.3, 40.0, "lift-off")
+        clock.mark("rotor run-up")
         link.wait_height(z_ground, s.takeoff_alt)
         clock.mark("climb")
         link.wait_sim(link.sim_s + s.hover_seconds, "hover")

@@ -29,7 +29,8 @@ def _cases(names):
 def _fly(request, tmp_path, name, transport):
     if request.node.get_closest_marker("slow"):
         skip_unless_runslow(request.config)
-    rc, out, summary = run_fleet(MISSIONS / MISSION_FILE[name], tmp_path, transport)
+    # a trapped or stalled fleet gives up after 240 s of sim time (the missions need < 120 s)
+    rc, out, summary = run_fleet(MISSIONS / MISSION_FILE[name], tmp_path, transport, extra=["--max-mission-s", "240"])
     assert summary is not None, f"no summary (exit {rc}):\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
     assert summary["transport"] == transport
     return rc, out, summary

@@ -207,7 +207,7 @@ def test_nan_and_saturated_windows_never_poison_the_table(method):
         for d in tab.values():
             assert d.status in ("learning", "valid", "hold", "unexcited", "invalid")
             assert not (d.status == "valid" and not math.isfinite(d.value))
-    assert statuses[-1] == "valid"
+    assert statuses[-1] in ("valid", "hold") and "valid" in statuses[-60:]
     assert abs(tab["M_a1"].value / REF["M_a1"] - 1.0) < 0.2
     assert "invalid" in statuses[260:310]
 

@@ -77,18 +77,27 @@ def test_fixed_delay_and_identical_results_at_any_pacing(rows, tmp_path):
     inline = LiveIdentification(cfg, worker="inline", delay_s=0.5)
     a = _fly(inline, rows)
     fast = LiveIdentification(cfg, worker="process", delay_s=0.5, estimates_path=tmp_path / "e.csv",
-                              samples_path=tmp_path / "s.csv")
+                              samples_path=tmp_path / "s.csv", max_wait_s=None)
     try:
         b = _fly(fast, rows)
     finally:
         fast.close()
-    slow = LiveIdentification(cfg, worker="process", delay_s=0.5)
+    slow = LiveIdentification(cfg, worker="process", delay_s=0.5, max_wait_s=None)
     try:
         c = _fly(slow, rows, jitter=0.003)  # a slower, irregular loop: same tables, same times
     finally:
         slow.close()
     assert len(a) > 40
     assert a == b == c
+    # bounded wait (the autopilot's default): a loop far faster than real time outruns the
+    # worker, so some tables come late -- but every table's content is the same
+    bounded = LiveIdentification(cfg, worker="process", delay_s=0.5)
+    try:
+        d = _fly(bounded, rows)
+    finally:
+        bounded.close()
+    assert [x[1:] for x in d] == [x[1:] for x in a[:len(d)]] and len(d) >= len(a) - 6
+    assert all(x[0] >= x[1] + 0.5 for x in d)
     for t_applied, t_s, *_ in a:  # never before its data + the delay; at most a batch later
         assert t_s + 0.5 <= t_applied <= t_s + 0.5 + 0.1 + 1e-9
     last = a[-1]
@@ -137,3 +146,21 @@ def test_names_and_payload(rows):
     assert set(d) == {"value", "ci95", "reference", "n_neurons", "status"}
     assert d["reference"] == pytest.approx(215.45, rel=1e-3)
     assert len(obj["derivatives"]) == 19
+
+
+def test_batch_decimation_is_the_decimator():
+    """The worker's vectorised batch path gives the Decimator's samples bit for bit (and falls
+    back to it around non-finite rows)."""
+    from autopilot.identification import Decimator
+    from autopilot.identification_live import _decimate
+
+    rows = np.random.default_rng(0).standard_normal((400, 15))
+    rows[130, 3] = np.nan
+    a, b = Decimator(8), Decimator(8)
+    ref = [(k * 0.0025, d) for k in range(400) if (d := a.push(rows[k])) is not None]
+    got = []
+    for i in range(0, 400, 40):
+        got += _decimate(b, np.arange(i, i + 40) * 0.0025, rows[i:i + 40])
+    assert [t for t, _ in ref] == [t for t, _ in got]
+    for (_, x), (_, y) in zip(ref, got):
+        assert np.array_equal(x, y, equal_nan=True)

@@ -112,3 +112,24 @@ def test_run_is_listed_beside_the_existing_subcommands():
     r = subprocess.run([sys.executable, "-m", "autopilot.cli.mission", "--help"], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0 and "{upload,download,clear,run}" in r.stdout, r.stdout
+
+
+def test_connect_flies_a_vehicle_started_elsewhere_and_says_there_is_no_truth_log(tmp_path):
+    from autopilot.harness.launch import VehicleConfig, VehicleProcess, free_instances
+
+    (n,) = free_instances(1)
+    home = (42.3572, -71.0963, 5.0)  # the SITL's default home, where this vehicle starts
+    wpl = tmp_path / "hop.waypoints"
+    wpl.write_text("QGC WPL 110\n"
+                   f"0\t1\t0\t16\t0\t0\t0\t0\t{home[0]}\t{home[1]}\t{home[2]}\t1\n"
+                   "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t4\t1\n"
+                   "2\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1\n")
+    with VehicleProcess(VehicleConfig(instance=n, log_dir=str(tmp_path / "logs"), state_dir=str(tmp_path / "st"))) as v:
+        r, report = mission_run(tmp_path, str(wpl), "--connect", f"tcp:127.0.0.1:{v.tcp_port}",
+                                "--timeout-sim", "120", timeout_s=600.0)
+        assert v.alive()  # not ours to stop
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    s = json.loads((report / "summary.json").read_text())
+    assert s["completed"] and [it["seq"] for it in s["items_reached"]] == [1, 2]
+    assert s["max_cross_track_m"] is None and s["cross_track_source"].startswith("none")
+    assert (report / "track.png").read_bytes()[:8] == PNG_MAGIC  # from the vehicle's own positions

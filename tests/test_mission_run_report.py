@@ -54,13 +54,14 @@ def test_a_leg_starts_when_its_item_became_current():
     assert from_current[1].t_start_s == 40.0 and from_current[1].max_cross_track_m < 0.05
 
 
-@pytest.mark.parametrize("radius_m, expected_max_m", [(10.0, 0.0), (0.0, 10.0)])
-def test_the_exit_from_a_loiter_circle_is_not_cross_track_error(radius_m, expected_max_m):
-    items = [item(1, 0, 0, NAV_TAKEOFF), item(2, 100, 0, NAV_LOITER_TURNS, param3=radius_m), item(3, 100, 100)]
-    # a quarter circle of 10 m round the loiter centre, leaving it on the leg's line to the east
-    arc = [(20 + k, 100 + 10 * np.cos(k * np.pi / 40), 10 * np.sin(k * np.pi / 40)) for k in range(21)]
+@pytest.mark.parametrize("command, expected_max_m", [(NAV_LOITER_TURNS, 0.0), (NAV_WAYPOINT, 10 * np.cos(0.8))])
+def test_a_leg_after_a_loiter_starts_where_the_vehicle_left_the_circle(command, expected_max_m):
+    items = [item(1, 0, 0, NAV_TAKEOFF), item(2, 100, 0, command, param3=10.0), item(3, 100, 100)]
+    # 20 s on a 10 m circle round item 2, leaving it at 0.8 rad (north-east) straight for item 3
+    arc = [(20 + k, 100 + 10 * np.cos(k * 0.04), 10 * np.sin(k * 0.04)) for k in range(21)]
     tr = track([(0, 0, 0), (19.9, 100, 0), *arc, (60, 100, 100)])
-    legs = leg_errors(tr, items, [(1, 0.0), (2, 20.0), (3, 60.0)], FRAME)
+    legs = leg_errors(tr, items, [(1, 0.0), (2, 20.0), (3, 60.0)], FRAME, started={3: 40.0})
+    # a waypoint there: the leg is judged from its position, so the exit line is off it
     assert legs[1].max_cross_track_m == pytest.approx(expected_max_m, abs=0.1)
 
 

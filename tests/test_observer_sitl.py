@@ -17,7 +17,11 @@ def test_d1_against_truth(speed, turbulence, floor):
 @pytest.mark.slow
 @pytest.mark.parametrize("speed", [0.0, 10.0, 20.0])
 @pytest.mark.parametrize("turbulence, floor", [("none", 0.8), ("light", 0.7)])
-def test_d1_grid(speed, turbulence, floor):
+def test_d1_grid(speed, turbulence, floor, request):
+    """The whole hover/10/20 m/s x calm/light grid at another seed (slow: ~1 min)."""
+    from tests.fleet_run import skip_unless_runslow
+
+    skip_unless_runslow(request.config)
     r = offline.score(offline.simulate(speed, turbulence, seed=2))
     assert r["d1_a1"] >= floor and r["d1_b1"] >= floor, r
 

@@ -42,7 +42,7 @@ def test_fault_detected_and_mode_change_in_hover_is_bumpless(tmp_path):
         assert fl.sim_s < T_FAULT_S - 8.0, "take-off too late for the monitor to learn its band"
         detected = fl.wait(lambda: any(x.startswith("RFC: fault detected") for _, x in fl.texts),
                            20.0 + T_FAULT_S - fl.sim_s)
-        assert detected, [x for _, x in fl.texts]
+        assert detected, "\n".join(f"{t:.2f} {x}" for t, x in fl.texts)
         t_det = next(t for t, x in fl.texts if x.startswith("RFC: fault detected"))
         assert T_FAULT_S <= t_det <= T_FAULT_S + DETECT_WITHIN_S, (t_det, fl.texts)
         fl.wait_sim(T_FAULT_S + 10.0)

@@ -204,6 +204,80 @@ def run_one(sc: Scenario, mode: int, plan: FlightPlan, out_dir: str, seed: int, 
     return res
 
 
+def tlog_texts(path: str) -> list[tuple[float, str]]:
+    """(sim time of the newest stamped message, text) of every STATUSTEXT in a .tlog."""
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(path)
+    t, out = 0.0, []
+    while True:
+        msg = m.recv_match(blocking=False)
+        if msg is None:
+            break
+        if hasattr(msg, "time_boot_ms"):
+            t = max(t, msg.time_boot_ms * 1e-3)
+        if msg.get_type() == "STATUSTEXT":
+            out.append((t, msg.text))
+    m.close()
+    return out
+
+
+def rerun_from_logs(out_dir: str, plan: FlightPlan) -> list[dict]:
+    """The results recomputed from ``out_dir/runs/<scenario>-m<mode>/`` (truth log and the
+    TCP .tlog): phases from the vehicle's STATUSTEXTs ("Takeoff complete" + 2 s, "Mode LAND")."""
+    import glob
+
+    from sitl.truthlog import load_truth
+
+    results = []
+    for run in sorted(glob.glob(os.path.join(out_dir, "runs", "*-m[0-9]"))):
+        name, _, mode = os.path.basename(run).rpartition("-m")
+        truths = sorted(glob.glob(os.path.join(run, "logs", "*.truth")))
+        tlogs = sorted(glob.glob(os.path.join(run, "logs", "*_tcp*.tlog")))
+        res: dict = {"scenario": name, "mode": int(mode)}
+        if not truths or not tlogs:
+            res["error"] = "no logs"
+            results.append(res)
+            continue
+        texts = tlog_texts(tlogs[-1])
+        t_to = next((t + 2.0 for t, x in texts if x.startswith("Takeoff complete")), None)
+        t_land = next((t for t, x in texts if x == "Mode LAND"), None)
+        _, truth = load_truth(truths[-1])
+        det = next((t for t, x in texts if x.startswith("RFC: fault detected") and t >= plan.t_fault_s), None)
+        res["statustexts"] = [(round(t, 2), x) for t, x in texts if x.startswith("RFC")]
+        res["swaps"] = sum("swapped in" in x for _, x in texts)
+        res["rejections"] = sum("rejected" in x for _, x in texts if x.startswith("RFC"))
+        if t_to is None or t_land is None:
+            res["error"] = "flight incomplete"
+            t_to = t_to or plan.t_fault_s
+            t_land = t_land or float(truth["t_s"][-1])
+        res.update({"t_takeoff_done_s": t_to, "t_land_start_s": t_land})
+        res.update(flight_metrics(truth, plan, t_to, t_land, det))
+        if "error" in res:
+            res["survived"] = False
+        res["truth_path"] = truths[-1]
+        est = glob.glob(os.path.join(run, "logs", "*_estimates.csv"))
+        res["estimates_csv"] = est[0] if est else None
+        results.append(res)
+    return results
+
+
+def write_outputs(out_dir: str, plan: FlightPlan, seed: int, results: list[dict], search: dict) -> str:
+    summary = {"plan": plan.__dict__, "seed": seed, "results": results, "search": search}
+    with open(os.path.join(out_dir, "faults.json"), "w") as f:
+        json.dump(summary, f, indent=1, default=str)
+    md = markdown_table(results)
+    with open(os.path.join(out_dir, "faults.md"), "w") as f:
+        f.write(md + "\n")
+    for name in dict.fromkeys(r["scenario"] for r in results):
+        try:
+            plot_scenario(name, [r for r in results if r["scenario"] == name], plan,
+                          os.path.join(out_dir, f"{name}.png"))
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"plot {name}: {exc}", file=sys.stderr)
+    return md
+
+
 def _read_estimates(path: str | None) -> dict[str, list[tuple[float, float]]]:
     out: dict[str, list[tuple[float, float]]] = {k: [] for k in KEY_ESTIMATES}
     if not path or not os.path.exists(path):
@@ -292,8 +366,13 @@ def main(argv: list[str] | None = None) -> int:
                     "(lon_loe, lat_loe, lon_bias, engine, tail)")
     ap.add_argument("--search-steps", type=int, default=4)
     ap.add_argument("--wall-timeout", type=float, default=900.0, help="wall seconds per run")
+    ap.add_argument("--from-runs", action="store_true",
+                    help="fly nothing: recompute the outputs from the runs already in --out")
     args = ap.parse_args(argv)
     plan = FlightPlan()
+    if args.from_runs:
+        print(write_outputs(args.out, plan, args.seed, rerun_from_logs(args.out, plan), {}))
+        return 0
     scs = scenarios(turbulence=not args.no_turbulence)
     if args.only:
         want = set(args.only.split(","))
@@ -328,20 +407,7 @@ def main(argv: list[str] | None = None) -> int:
             search.append({"severity": mid, **{k: r.get(k) for k in ("survived", "max_pos_error_m", "error")}})
             lo, hi = (mid, hi) if r.get("survived") else (lo, mid)
         search.append({"smallest_failing_severity_bound": hi, "largest_surviving": lo})
-    summary = {"plan": plan.__dict__, "seed": args.seed, "results": results, "search": {args.search: search}
-               if args.search else {}}
-    with open(os.path.join(args.out, "faults.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=str)
-    md = markdown_table(results)
-    with open(os.path.join(args.out, "faults.md"), "w") as f:
-        f.write(md + "\n")
-    print(md)
-    for s in scs:
-        try:
-            plot_scenario(s.name, [r for r in results if r["scenario"] == s.name], plan,
-                          os.path.join(args.out, f"{s.name}.png"))
-        except (OSError, ValueError, KeyError) as exc:
-            print(f"plot {s.name}: {exc}", file=sys.stderr)
+    print(write_outputs(args.out, plan, args.seed, results, {args.search: search} if args.search else {}))
     return 0
 
 

@@ -62,8 +62,11 @@ def write_report(results: list[dict], out_dir: str, plots: bool = True, wall_s: 
              "the number whose estimate lies within 5 % (40 %) of the reference, our thesis-profile "
              "linearisation at the same trim (spec §3.5). *ours / thesis* side by side; `–`: no "
              "surviving thesis table. Experiment: `autopilot/identification/offline.py` (3211 of "
-             "4e-4 rad from t = 0.5 s, unit 1 s; ideal = calm, no noise; turbulence = light Dryden + "
-             "5 % multiplicative uniform sensor noise).", "",
+             "4e-4 rad from t = 0.5 s, unit 1 s, thesis-profile model with a heading-hold yaw gyro; "
+             "ideal = calm, no noise; turbulence = light Dryden + 5 % uniform multiplicative sensor "
+             "noise on each signal's excursion from trim at 400 Hz, before the anti-alias decimation; "
+             "u, v, w air-relative). Identifier: `IdentifierConfig` defaults (normalised inputs, "
+             "goal also relative, <= 40 neurons, <= 3 retrains per update).", "",
              "## Summary", "",
              f"* Surviving thesis cells compared: {cmp_['cells']}; ours >= thesis in "
              f"{cmp_['at_least']} ({100 * cmp_['fraction']:.1f} %).",

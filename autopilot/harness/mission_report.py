@@ -8,8 +8,8 @@ Cross-track error of a leg: the horizontal distance of the truth track from the 
 segment between two consecutive *reached* navigation items with a location, from the moment
 the second became the current item (MISSION_CURRENT) to its MISSION_ITEM_REACHED (so DO_JUMP
 loops are judged leg by leg in the order flown, and a loiter's circles are not a leg). The
-turn onto a leg after a waypoint is part of it; after a loiter, the exit from the circle
-(within its radius + 2 m of the centre) is not.
+turn onto a leg after a waypoint is part of it; a leg after a loiter starts where the vehicle
+left the circle (as the autopilot flies it), not at the loiter's centre.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def segment_distance_m(p_ne: np.ndarray, a_ne: Sequence[float], b_ne: Sequence[f
     return np.hypot(*(ap - s[:, None] * ab).T)
 
 
-LOITER_COMMANDS = frozenset({17, 18, 19})  # NAV_LOITER_UNLIM, _TURNS, _TIME: param3 = radius, m
+LOITER_COMMANDS = frozenset({17, 18, 19})  # NAV_LOITER_UNLIM, _TURNS, _TIME
 
 
 def leg_errors(truth: np.ndarray, items: Sequence[MissionItem], reached: Sequence[tuple[int, float]],
@@ -62,7 +62,7 @@ def leg_errors(truth: np.ndarray, items: Sequence[MissionItem], reached: Sequenc
     sim time s) of the MISSION_ITEM_REACHED events in order; ``started``: seq -> the sim time
     the item became the current one (MISSION_CURRENT), the start of the leg towards it (else
     the previous item's reach); ``truth``: the truth records. A leg leaving a loiter item
-    skips the points within the loiter radius + 2 m of its centre (the exit from the circle)."""
+    starts where the vehicle left the circle (its position when the next item became current)."""
     by_seq = {it.seq: it for it in items}
     started = started or {}
     t = truth["t_s"]
@@ -79,11 +79,11 @@ def leg_errors(truth: np.ndarray, items: Sequence[MissionItem], reached: Sequenc
             if t0 > t_s:  # a DO_JUMP loop: the item was current before the previous reach
                 t0 = prev[1]
             sel = (t >= t0) & (t <= t_s)
-            src = by_seq[prev[0]]
-            if src.command in LOITER_COMMANDS and abs(src.param3) > 0:
-                sel &= np.hypot(*(p - np.asarray(prev[2])).T) > abs(src.param3) + 2.0
+            origin = prev[2]
+            if by_seq[prev[0]].command in LOITER_COMMANDS and sel.any():
+                origin = tuple(p[sel][0])  # where it left the circle (the leg starts there)
             if sel.any():
-                d = segment_distance_m(p[sel], prev[2], ne)
+                d = segment_distance_m(p[sel], origin, ne)
                 out.append(LegError(prev[0], seq, t0, t_s, float(d.max()), float(np.sqrt(np.mean(d * d)))))
         prev = (seq, t_s, ne)
     return out

@@ -173,7 +173,9 @@ def simulate_run(condition: str, case: str, control: str, seed: int = 0,
 
 def _body_to_ned(phi, theta, psi, ub, vb, wb):
     """Body-axis vector -> NED (transpose of L_BI, 3-2-1 Euler angles)."""
-    sf, cf, st, ct, sp, cp = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
     n = ct * cp * ub + (sf * st * cp - cf * sp) * vb + (cf * st * cp + sf * sp) * wb
     e = ct * sp * ub + (sf * st * sp + cf * cp) * vb + (cf * st * sp - sf * cp) * wb
     d = -st * ub + sf * ct * vb + cf * ct * wb

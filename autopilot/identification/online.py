@@ -77,6 +77,8 @@ class IdentifierConfig:
     scaled to that std over the window (kept small, e.g. 0.05, so the network stays in the
     quasi-linear range of its Gaussians the delta methods rely on); derivatives are returned
     per physical unit.
+    max_retrains: at most this many networks are (re)trained per update (the longest-waiting
+    first; the others hold their estimates until their turn, status "hold"); None: no limit.
     """
 
     method: str = "mdm"
@@ -98,6 +100,7 @@ class IdentifierConfig:
     forgetting: float | None = None
     min_samples: int = 10
     normalize: float | None = 0.01
+    max_retrains: int | None = 3
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -113,6 +116,8 @@ class IdentifierConfig:
                 raise ValueError(f"{name} must be a positive finite number, not {v!r}")
         if self.retrain_mse is not None and not self.retrain_mse > 0.0:
             raise ValueError("retrain_mse must be > 0 or None")
+        if self.max_retrains is not None and self.max_retrains < 1:
+            raise ValueError("max_retrains must be >= 1 or None")
         if self.max_neurons is not None and self.max_neurons < 1:
             raise ValueError("max_neurons must be >= 1 or None")
         if self.goal_rel is not None and not self.goal_rel > 0.0:
@@ -128,7 +133,7 @@ class IdentifierConfig:
     def thesis(cls, **changes) -> IdentifierConfig:
         """The thesis' literal settings (spec §2.3-§2.6): raw inputs, absolute goals only,
         networks up to the window size, the absolute 1e-5 validation threshold."""
-        kw = dict(goal_rel=None, max_neurons=None, normalize=None, retrain_mse=1e-5)
+        kw = dict(goal_rel=None, max_neurons=None, normalize=None, retrain_mse=1e-5, max_retrains=None)
         kw.update(changes)
         return cls(**kw)
 
@@ -205,6 +210,7 @@ class _Channel:
     results: dict[int, DeltaResult] = field(default_factory=dict)
     scale: np.ndarray | None = None
     retrains: int = 0
+    last_trained: int = -1
 
 
 class OnlineIdentifier:
@@ -235,6 +241,7 @@ class OnlineIdentifier:
             self._rls = ForgettingLS(len(INPUT_NAMES), len(OUTPUT_NAMES), lam)
         #: retrains at the last update (diagnostic, benchmark)
         self.last_retrains = 0
+        self._step = 0
 
     # -- data in ----------------------------------------------------------------------------
 
@@ -303,6 +310,8 @@ class OnlineIdentifier:
             yt = Y
         act = tuple(int(i) for i in active)
         d2 = None
+        self._step += 1
+        need = []
         for out, ch in self._channels.items():
             j = OUTPUT_INDEX[out]
             if bad_in or bad_y[:, j].any():
@@ -323,22 +332,37 @@ class OnlineIdentifier:
                     thr = max(cfg.retrain_factor * self._goal(out, d), cfg.retrain_growth * ch.net.train_mse)
                 retrain = not mse <= thr
             if retrain:
-                if d2 is None:
-                    if cfg.normalize is not None:
-                        scale = cfg.normalize / np.maximum(xt.std(axis=0), self._std_floor[active])
-                        xs_all = xt * scale
-                    else:
-                        scale, xs_all = None, xt
-                    d2 = squared_distances(xs_all, xs_all)
-                net = train_rbf(xs_all, d, self._goal(out, d), cfg.spread, cfg.max_neurons, d2)
-                if cfg.method == "mdm":
-                    res = mdm(net, xt, cfg.mdm_mask, cfg.subtract_f0, scale)
+                need.append((ch.last_trained, out, ch, d))
+            else:
+                self._publish(out, ch, set(act))
+        # the CPU budget: at most max_retrains networks per update, longest-waiting first; the
+        # others keep their (stale) network and hold their estimates until their turn
+        need.sort(key=lambda e: e[0])
+        budget = len(need) if cfg.max_retrains is None else cfg.max_retrains
+        for n_done, (_, out, ch, d) in enumerate(need):
+            if n_done >= budget:
+                if ch.net is not None and ch.active == act:
+                    self._publish(out, ch, set(act), stale=True)
                 else:
-                    res = dm(net, xt, cfg.dm_h_frac, scale=scale)
-                ch.net, ch.active, ch.scale = net, act, scale
-                ch.results = {i: r for i, r in zip(act, res)}
-                ch.retrains += 1
-                self.last_retrains += 1
+                    self._mark(out, "hold", ch)
+                continue
+            if d2 is None:
+                if cfg.normalize is not None:
+                    scale = cfg.normalize / np.maximum(xt.std(axis=0), self._std_floor[active])
+                    xs_all = xt * scale
+                else:
+                    scale, xs_all = None, xt
+                d2 = squared_distances(xs_all, xs_all)
+            net = train_rbf(xs_all, d, self._goal(out, d), cfg.spread, cfg.max_neurons, d2)
+            if cfg.method == "mdm":
+                res = mdm(net, xt, cfg.mdm_mask, cfg.subtract_f0, scale)
+            else:
+                res = dm(net, xt, cfg.dm_h_frac, scale=scale)
+            ch.net, ch.active, ch.scale = net, act, scale
+            ch.results = {i: r for i, r in zip(act, res)}
+            ch.retrains += 1
+            ch.last_trained = self._step
+            self.last_retrains += 1
             self._publish(out, ch, set(act))
 
     def _goal(self, out: str, d: np.ndarray) -> float:
@@ -360,7 +384,7 @@ class OnlineIdentifier:
             ch.results = {i: DeltaResult(float(theta[pos[i], j]), float(ci[pos[i], j]), self._n, 0) for i in act}
             self._publish(out, ch, set(act))
 
-    def _publish(self, out: str, ch: _Channel, active: set[int]) -> None:
+    def _publish(self, out: str, ch: _Channel, active: set[int], stale: bool = False) -> None:
         nn = ch.net.n_neurons if ch.net is not None else 0
         for d in self.derivatives:
             if d.output != out:
@@ -373,7 +397,7 @@ class OnlineIdentifier:
                 continue
             r = ch.results.get(i)
             if r is not None and math.isfinite(r.value):
-                self._last[d.name] = Estimate(r.value, r.ci95, nn, "valid", r.n_used)
+                self._last[d.name] = Estimate(r.value, r.ci95, nn, "hold" if stale else "valid", r.n_used)
             elif last.status != "learning":
                 self._last[d.name] = replace(last, status="hold", n_neurons=nn)
 
@@ -382,7 +406,8 @@ class OnlineIdentifier:
         for d in self.derivatives:
             if d.output == out:
                 last = self._last[d.name]
-                self._last[d.name] = replace(last, status=status, n_neurons=nn)
+                if status == "invalid" or last.status != "learning":
+                    self._last[d.name] = replace(last, status=status, n_neurons=nn)
 
     def _table(self) -> DerivativeTable:
         nets = {o: (c.net.n_neurons if c.net is not None else 0) for o, c in self._channels.items()}

@@ -82,8 +82,8 @@ class Reconfigurator:
         #: after a rejection no new redesign for this long (s of sim time): no STATUSTEXT storm
         self.reject_holdoff_s = 10.0
         #: the monitor pauses while the commanded acceleration exceeds this (m/s^2)
-        self.manoeuvre_acc_m_s2 = 0.3
-        self.manoeuvre_hold_s = 3.0  # ... and for this long after
+        self.manoeuvre_acc_m_s2 = 1.0  # the legs accelerate at WPNAV_ACCEL (2.5 m/s^2)
+        self.manoeuvre_hold_s = 2.0  # ... and for this long after
         self._manoeuvre_until = 0.0
         self._after_fault = False
         self._live = None

@@ -6,7 +6,9 @@
                         [--truth-dir DIR] [--log-dir DIR] [--loss-timeout S] [--max-mission-s S]
 
 The vehicles must run with ``--fleet-sync RATE`` (the mission's ``rate_hz``) - this process
-is their fleet clock (FLEET_PROTOCOL §D) - and, for Zenoh, ``--zenoh-connect`` to the same
+is their fleet clock (FLEET_PROTOCOL §D); they wait for its first release only for their
+``--fleet-timeout`` (default 5 s), so give them a longer one (e.g. 60) if this starts later -
+and, for Zenoh, ``--zenoh-connect`` to the same
 router (or ``--fleet-origin``-free: the MAVLink positions are converted with each vehicle's
 GPS_GLOBAL_ORIGIN). UDP: binds 127.0.0.1:14540+N per vehicle (``--udp-host`` to change).
 The fleet origin defaults to the mission's ``[mission] origin``, else the SITL's default home.
