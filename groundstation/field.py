@@ -120,6 +120,8 @@ def compute_field(
         np.fill_diagonal(dist, np.inf)
         r_pair = _closing_radius(d, dist, v[:, None, :] - v[None, :, :], params) if closing else r_i[:, None]
         f_ca = _repulsion_sum(d, dist, params.k_ca, r_pair, params.eps_m, _vehicle_tie_direction(n))
+        if params.k_tan > 0.0:
+            f_ca = f_ca + _head_on_tangent(d, dist, err, params.k_ca, r_pair, params)
 
     f_oa = np.zeros((n, 3))
     if obstacles_ned_m is not None and len(obstacles_ned_m):
@@ -140,6 +142,30 @@ def _closing_radius(d: np.ndarray, dist: np.ndarray, v_rel: np.ndarray, params: 
     """r_sav + k_sav * max(0, closing speed - deadband) for every pair; d = p_i - p_k, v_rel = v_i - v_k."""
     closing = -np.einsum("ijk,ijk->ij", d, v_rel) / np.maximum(dist, _TINY_M)
     return params.r_sav_m + params.k_sav_s * np.maximum(closing - params.sav_deadband_m_s, 0.0)
+
+
+def _head_on_tangent(d: np.ndarray, dist: np.ndarray, err: np.ndarray, k: float, r: np.ndarray,
+                     params: FieldParams) -> np.ndarray:
+    """(N, 3) right-hand (horizontal) part of the vehicle repulsion, see the module doc.
+
+    For every pair within its radius: k_tan * |repulsion| * max(0, cos(angle between the
+    horizontal direction to the own slot and to the other vehicle)) along the right of the
+    direction to the other vehicle (north -> east). Zero for a vehicle within f_min of its slot.
+    """
+    inside = dist < r
+    if not inside.any():
+        return np.zeros((d.shape[0], 3))
+    mag = np.where(inside, k / (dist + params.eps_m) - k / (r + params.eps_m), 0.0)
+    to_j = -d[..., :2]  # horizontal p_j - p_i
+    hn = np.linalg.norm(to_j, axis=2)
+    u = np.where(hn[..., None] > _TINY_M, to_j / np.maximum(hn, _TINY_M)[..., None], 0.0)
+    goal = err[:, :2]
+    gn = np.linalg.norm(goal, axis=1)
+    g = np.where((gn > params.f_min_m)[:, None], goal / np.maximum(gn, _TINY_M)[:, None], 0.0)
+    w = np.maximum(np.einsum("ik,ijk->ij", g, u), 0.0)
+    right = np.stack([-u[..., 1], u[..., 0]], axis=2)
+    t2 = params.k_tan * np.einsum("ij,ijk->ik", mag * w, right)
+    return np.concatenate([t2, np.zeros((d.shape[0], 1))], axis=1)
 
 
 def _repulsion_sum(d: np.ndarray, dist: np.ndarray, k: float, r: np.ndarray, eps_m: float,

@@ -6,6 +6,12 @@ Not a model of the X-Cell: a kinematic stand-in for tests and tuning. Each vehic
     law "force" (the source's point mass (6.24), with e^n for the garbled e-dot, AMBIG-27):
                                a = (K1 (p_sp - p) + K2 (v_ff - v)) / m,   K1 = 6, K2 = 10, m = 8.2 kg
                                (wn 0.86 rad/s, zeta 0.71), |a| <= a_max, |v| <= v_max
+    law "lag" (gs-fix; closer to the SITL X-Cells): v_cmd as "velocity", but from the setpoint
+                               of ``delay_s`` ago, and the velocity follows it with a first-order
+                               lag dv/dt = (v_cmd - v) / tau_v (|dv/dt| <= a_max). With the
+                               defaults (tau_v 1 s, delay 0.3 s) the stiff repulsion in front of
+                               a wall makes it limit-cycle like the real vehicles do (|F| swings
+                               between ~1 and f_max instead of settling at 0).
 
 and integrates p += v dt at ``substeps`` per planner tick (the planner runs at the mission's
 rate_hz, all on one simulated clock). Optional white velocity noise (seeded) stands in for the
@@ -41,6 +47,8 @@ class KinematicParams:
     k1_n_m: float = 6.0  # "force": position gain (N/m)
     k2_n_s_m: float = 10.0  # "force": velocity gain (N s/m)
     mass_kg: float = 8.2  # "force": mass (kg)
+    tau_v_s: float = 1.0  # "lag": velocity time constant (s)
+    delay_s: float = 0.3  # "lag": setpoint transport delay (s), rounded to whole planner ticks
 
 
 @dataclass
@@ -69,13 +77,14 @@ class PointMassFleet:
 
     def __init__(self, positions_ned_m: Mapping[int, np.ndarray], params: KinematicParams | None = None) -> None:
         self.p = params or KinematicParams()
-        if self.p.law not in ("velocity", "force"):
-            raise ValueError(f"unknown follower law {self.p.law!r} (velocity | force)")
+        if self.p.law not in ("velocity", "force", "lag"):
+            raise ValueError(f"unknown follower law {self.p.law!r} (velocity | force | lag)")
         self.sysids = tuple(sorted(positions_ned_m))
         self.pos = np.array([np.asarray(positions_ned_m[s], dtype=float) for s in self.sysids])
         self.vel = np.zeros_like(self.pos)
         self.dead: set[int] = set()
         self._rng = np.random.default_rng(self.p.seed)
+        self._sp_queue: list[Mapping[int, object]] = []  # "lag": setpoints of the last ticks, oldest first
 
     def states(self, t_s: float) -> dict[int, VehicleState]:
         """States of the living vehicles."""
@@ -86,6 +95,11 @@ class PointMassFleet:
         """Fly dt_s toward the setpoints (a vehicle without one holds still); returns the min separation (m)."""
         n_sub = max(1, int(self.p.substeps))
         h = dt_s / n_sub
+        if self.p.law == "lag":
+            self._sp_queue.append(dict(setpoints))
+            delay_ticks = max(0, int(round(self.p.delay_s / dt_s))) if dt_s > 0 else 0
+            del self._sp_queue[:-(delay_ticks + 1)]
+            setpoints = self._sp_queue[0]
         min_sep = np.inf
         for _ in range(n_sub):
             for k, s in enumerate(self.sysids):
@@ -110,6 +124,8 @@ class PointMassFleet:
                     if sp_norm > self.p.v_max_m_s:
                         v_cmd *= self.p.v_max_m_s / sp_norm
                     dv = v_cmd - self.vel[k]
+                    if self.p.law == "lag":
+                        dv *= min(1.0, h / max(self.p.tau_v_s, 1e-9))
                     dv_norm = np.linalg.norm(dv)
                     if dv_norm > self.p.a_max_m_s2 * h:
                         dv *= self.p.a_max_m_s2 * h / dv_norm

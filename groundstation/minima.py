@@ -9,8 +9,19 @@ is trapped). The source has no remedy; this module adds one:
   flipping from tick to tick, counts as stalled), |p_i - p_i0| > F_min and a
   repulsion acts (|F_ca + F_oa| >= f_small: the stall is "between VL attraction and
   repulsion", not the formation-keeping term holding a vehicle back for the others); a stall
-  that lasts t seconds is a detected local minimum (event ``minimum_detected``). It fires
-  once per stall (re-armed when the condition clears or an escape ends).
+  that lasts t seconds is a detected local minimum (event ``minimum_detected``, ``criterion``
+  "field"). It fires once per stall (re-armed when the condition clears or an escape ends).
+* **Lack of progress** (gs-fix; ``no_progress_t`` s, default 10, 0 = off): real helicopters do
+  not sit still in a trap, they limit-cycle between VL attraction and repulsion (wall_trap on
+  the SITL fleet: |F| p50 ~6 m, below f_small only 5-8 % of the ticks, so the criterion above
+  never holds for t). Vehicle i is also stalled while its slot error is above
+  ``no_progress_far`` (default r_sav), a repulsion >= f_small has acted within the last
+  ``no_progress_t`` s, and its slot error has not dropped by more than ``no_progress`` (default
+  2 m, above the limit cycle's amplitude) below the reference taken when this watch began;
+  every such drop moves the reference (and restarts the window). ``no_progress_t`` s without
+  one is a detection (``criterion`` "progress"). A vehicle falling behind a moving VL with no
+  repulsion, or approaching its slot, never fires; a trapped vehicle whose slot moves away
+  does. It detects with ``escape = "none"`` too.
 * **Escape** (``escape = "tangent"``): from the detection on, a term of length f_escape (default
   F_max) along a tangent direction is added to the vehicle's field before the clamp. The
   direction is one of *up*, *right* or *left* of the horizontal direction to the slot
@@ -59,6 +70,10 @@ class _Track:
     extent_m: float = 0.0  # how far the blocking obstacles reach along the escape direction
     flip: bool = False
     f_avg: np.ndarray | None = None  # low-passed field (m)
+    ref_err: float | None = None  # lack of progress: the slot error the next drop is measured from (m)
+    t_ref: float = 0.0  # when ref_err was taken (s)
+    t_push: float | None = None  # last time a repulsion >= f_small acted (s)
+    no_progress: bool = False  # the lack-of-progress watch is on (far, repulsion recently)
     t_last: float | None = None
     detections: int = 0
     escapes: int = 0
@@ -125,7 +140,7 @@ class MinimaMonitor:
     def in_minimum(self, sysid: int) -> bool:
         """The vehicle sits in a detected local minimum (stall not cleared yet) or escapes from one."""
         t = self.tracks.get(sysid)
-        return bool(t and (t.escaping or (not t.armed and t.stall_since is not None)))
+        return bool(t and (t.escaping or (not t.armed and (t.stall_since is not None or t.no_progress))))
 
     def escape_terms(self, sysids: list[int], pos_ned_m: np.ndarray, slots_ned_m: np.ndarray) -> np.ndarray | None:
         """(N, 3) escape terms (NED m) to add to the field of the vehicles ``sysids``; None if none escapes."""
@@ -144,6 +159,7 @@ class MinimaMonitor:
         tr = self.tracks.get(sysid)
         if tr:
             tr.stall_since, tr.armed, tr.escaping = None, True, False
+            tr.ref_err, tr.t_push, tr.no_progress = None, None, False
 
     def update(self, t_s: float, sysids: list[int], pos_ned_m: np.ndarray, slots_ned_m: np.ndarray,
                field_ned_m: np.ndarray, push_ned_m: np.ndarray, obstacle_points_ned_m: np.ndarray,
@@ -166,6 +182,7 @@ class MinimaMonitor:
                 self._record(s, tr)
             if tr.escaping:
                 tr.f_avg, tr.t_last = None, None
+                tr.ref_err, tr.t_push, tr.no_progress = None, None, False
                 ev = self._check_escape_end(t_s, k, s, tr, err, pos_ned_m, slots_ned_m, obstacle_points_ned_m)
                 if ev:
                     events.append(ev)
@@ -173,17 +190,22 @@ class MinimaMonitor:
             f_avg = self._low_pass(tr, t_s, field_ned_m[k])
             f_avg_mag = math.sqrt(float(f_avg @ f_avg))
             stalled = f_avg_mag < self.p.f_small_m and err[k] > f_min and push_mag[k] >= self.p.f_small_m
+            stuck = self._no_progress(tr, t_s, float(err[k]), float(push_mag[k]), r_sav)
             if not stalled:
-                tr.stall_since, tr.armed = None, True
-                continue
-            if tr.stall_since is None:
+                tr.stall_since = None
+            elif tr.stall_since is None:
                 tr.stall_since = t_s
-            if tr.armed and t_s - tr.stall_since >= self.p.t_s - 1e-9:
+            if not stalled and not tr.no_progress:
+                tr.armed = True
+                continue
+            by_field = stalled and t_s - tr.stall_since >= self.p.t_s - 1e-9
+            if tr.armed and (by_field or stuck):
                 tr.armed = False
                 tr.detections += 1
                 self.stats.detections += 1
                 ev = {"type": "minimum_detected", "t_s": t_s, "sysid": s, "pos_ned_m": pos_ned_m[k].tolist(),
-                      "slot_error_m": float(err[k]), "field_m": f_avg_mag, "escape": "none"}
+                      "slot_error_m": float(err[k]), "field_m": f_avg_mag, "escape": "none",
+                      "criterion": "field" if by_field else "progress"}
                 if self.p.escape == "tangent":
                     tr.mode, tr.extent_m = self._choose_mode(pos_ned_m[k], slots_ned_m[k], push_ned_m[k],
                                                              obstacle_points_ned_m, obstacle_groups, r_sav, tr.flip)
@@ -227,6 +249,23 @@ class MinimaMonitor:
             tr.escaping, tr.stall_since, tr.armed = False, None, True
         self._record(s, tr)
         return ev
+
+    def _no_progress(self, tr: _Track, t_s: float, err_m: float, push_m: float, r_sav_m: float) -> bool:
+        """Advance the lack-of-progress watch of one vehicle; True when it has lasted no_progress_t s."""
+        window = self.p.no_progress_s
+        if window <= 0.0:
+            return False
+        if push_m >= self.p.f_small_m:
+            tr.t_push = t_s
+        active = err_m > self.p.no_progress_far_for(r_sav_m) and tr.t_push is not None \
+            and t_s - tr.t_push <= window + 1e-9
+        if not active:
+            tr.no_progress, tr.ref_err = False, None
+            return False
+        if not tr.no_progress or tr.ref_err is None or err_m < tr.ref_err - self.p.no_progress_m:
+            tr.ref_err, tr.t_ref = err_m, t_s
+        tr.no_progress = True
+        return t_s - tr.t_ref >= window - 1e-9
 
     @staticmethod
     def _low_pass(tr: _Track, t_s: float, f: np.ndarray) -> np.ndarray:

@@ -18,11 +18,12 @@ Format (every table and key optional unless marked; the defaults are the source'
     k_oa = 165.0     # obstacle-avoidance gain (m^2); default: k_ca (AMBIG-21)
     rate_hz = 10.0   # field/setpoint rate (Hz of sim time)
     k_v = 0.0        # s, dynamic cap f_max + k_v |v| (6.11) (AMBIG-22)
-    k_sav = 0.0      # s, dynamic radius r_sav + k_sav |v| P(39) (AMBIG-22)
+    k_sav = 2.0      # s, dynamic radius r_sav + k_sav |v| P(39) (AMBIG-22; the source: 0)
     eps = 0.001      # m, regularisation of the repulsion
     f_vl_max = 0.0   # m, limit of the VL attraction alone; 0 = off (AMBIG-20)
-    sav_speed = "own"  # k_sav grows the radius with the "own" speed (P(39)) or the pair's "closing" speed
+    sav_speed = "closing"  # k_sav grows the radius with the "own" speed (P(39), the source) or the pair's "closing" speed
     sav_deadband = 0.5 # m/s, "closing": closing speeds below this do not grow the radius
+    k_tan = 2.0      # -, right-hand part of a head-on vehicle repulsion (fraction of it); 0 = off (the source)
 
     [minima]         # local-minimum detector and escape (spec §4.7)
     detect = true        # report stalls
@@ -32,6 +33,10 @@ Format (every table and key optional unless marked; the defaults are the source'
     escape_max = 30.0    # s, longest escape
     progress = 0.0       # m, slot-error decrease that ends an escape; 0 -> r_sav/2
     f_escape = 0.0       # m, size of the escape term; 0 -> f_max
+    no_progress_t = 10.0 # s, also detect when the slot error has not dropped by `no_progress` for this long
+                         #    (far from the slot, a repulsion acting); 0 = off (|F| criterion only)
+    no_progress = 2.0    # m, slot-error decrease that counts as progress
+    no_progress_far = 0.0 # m, the criterion applies only beyond this slot error; 0 -> r_sav
 
     [planner]
     yaw = "formation"    # "formation": face the formation heading | "travel": face the velocity
@@ -89,10 +94,12 @@ _FIELD_KEYS = {"f_max": ("f_max_m", "pos"), "f_min": ("f_min_m", "pos"), "r_sav"
                "k_vl": ("k_vl", "nonneg"), "k_ij": ("k_ij", "nonneg"), "k_ca": ("k_ca", "nonneg"),
                "k_oa": ("k_oa", "nonneg"), "rate_hz": ("rate_hz", "pos"), "k_v": ("k_v_s", "nonneg"),
                "k_sav": ("k_sav_s", "nonneg"), "eps": ("eps_m", "pos"), "f_vl_max": ("f_vl_max_m", "nonneg"),
-               "sav_speed": ("sav_speed", "str"), "sav_deadband": ("sav_deadband_m_s", "nonneg")}
+               "sav_speed": ("sav_speed", "str"), "sav_deadband": ("sav_deadband_m_s", "nonneg"),
+               "k_tan": ("k_tan", "nonneg")}
 _MINIMA_KEYS = {"detect": ("detect", "bool"), "escape": ("escape", "str"), "f_small": ("f_small_m", "nonneg"),
                 "t": ("t_s", "nonneg"), "escape_max": ("escape_max_s", "pos"), "progress": ("progress_m", "nonneg"),
-                "f_escape": ("f_escape_m", "nonneg")}
+                "f_escape": ("f_escape_m", "nonneg"), "no_progress_t": ("no_progress_s", "nonneg"),
+                "no_progress": ("no_progress_m", "nonneg"), "no_progress_far": ("no_progress_far_m", "nonneg")}
 _PLANNER_KEYS = {"yaw": ("yaw", "str"), "tau_ff": ("tau_ff_s", "pos"), "v_ff_max": ("v_ff_max_m_s", "nonneg"),
                  "v_max": ("v_max_m_s", "nonneg"), "leader_wait": ("leader_wait_m", "nonneg"),
                  "travel_yaw_min": ("travel_yaw_min_m_s", "nonneg")}

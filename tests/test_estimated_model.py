@@ -102,3 +102,20 @@ def test_speed_attribution_and_frozen_copy(nominal):
     assert m.max_relative_change(frozen) == pytest.approx(0.5, rel=1e-6)  # 0.9 / 0.6 - 1
     m.reset()
     assert np.array_equal(m.linear_at(0.0)[1], nominal.linear_at(0.0)[1])
+
+
+def test_the_zenoh_estimates_payload_is_read(nominal):
+    """xcell-margins --estimates reads what the autopilot publishes on xcell/<sysid>/estimates."""
+    import json
+
+    from autopilot.control.estimated_model import table_from_json
+    from autopilot.identification_live import estimates_json
+
+    t = DerivativeTable(3.0, {"A_lon": Estimate(17.5, 0.1, 8, "valid", 50),
+                              "M_a1": Estimate(math.nan, math.nan, 0, "learning")}, "mdm", 150)
+    est, speed = table_from_json(json.loads(json.dumps(estimates_json(t, 5.0, None))))
+    assert speed == 5.0
+    assert est["A_lon"].value == 17.5 and est["A_lon"].status == "valid"
+    assert math.isnan(est["M_a1"].value)
+    with pytest.raises(ValueError):
+        table_from_json({"derivatives": {"A_lon": "x"}})

@@ -222,3 +222,65 @@ def test_wall_traps_without_the_escape_and_is_escaped_with_it():
 def test_detector_is_quiet_on_a_clear_mission():
     r = simulate(_mission("s_h1_line_to_triangle_moving.toml"), _homes(), 300.0, KinematicParams())
     assert r.events_of("minimum_detected") == []
+
+
+def _monitor_run(errors_m, push_m: float, no_progress_s: float = 10.0, rate_hz: float = 10.0):
+    """Feed a MinimaMonitor one vehicle whose slot error follows errors_m (one per tick), with a
+    field of 6 m (never small: it turns round once in 7 s, a slow limit cycle) and a repulsion of
+    push_m; returns the events."""
+    from groundstation.minima import MinimaMonitor
+    from groundstation.params import FieldParams, MinimaParams
+    mon = MinimaMonitor(MinimaParams(escape="none", no_progress_s=no_progress_s), FieldParams())
+    events = []
+    for j, e in enumerate(errors_m):
+        pos = np.array([[0.0, 0.0, -15.0]])
+        slot = pos + np.array([[e, 0.0, 0.0]])
+        w = 2 * np.pi * j / rate_hz / 7.0
+        field = np.array([[6.0 * np.cos(w), 6.0 * np.sin(w), 0.0]])
+        push = np.array([[-push_m, 0.0, 0.0]])
+        events += mon.update(j / rate_hz, [7], pos, slot, field, push, np.zeros((0, 3)), np.zeros(0, dtype=int))
+    return events
+
+
+def test_lack_of_progress_fires_on_an_oscillating_trap_only():
+    t = np.arange(0.0, 30.0, 0.1)
+    swing = 45.0 + 1.5 * np.sin(2 * np.pi * t / 7.0)  # the SITL wall trap: 44.7..56 m, ~7 s period
+    ev = _monitor_run(swing, push_m=3.0)
+    assert [e["criterion"] for e in ev] == ["progress"]  # once per stall, though |F| is never small
+    assert 9.9 <= ev[0]["t_s"] <= 12.0
+    assert _monitor_run(swing, push_m=3.0, no_progress_s=0.0) == []  # the |F| criterion alone misses it
+    assert _monitor_run(swing, push_m=0.0) == []  # no repulsion: lagging behind, not trapped
+    assert _monitor_run(60.0 - 0.5 * t, push_m=3.0) == []  # closing in at 0.5 m/s is progress
+    assert _monitor_run(np.full_like(t, 8.0), push_m=3.0) == []  # within r_sav of the slot: formation business
+    growing = _monitor_run(40.0 + 3.0 * t, push_m=3.0)  # held back while the slot moves on (moving VL)
+    assert [e["criterion"] for e in growing] == ["progress"]
+
+
+def test_lagging_follower_limit_cycles_at_the_wall_and_the_progress_criterion_catches_it():
+    # the "lag" follower (velocity lag 1 s, 0.3 s delay) oscillates in front of the wall like the
+    # SITL X-Cells: the source-style |F| < f_small criterion alone never fires
+    m = _mission("wall_trap.toml")
+    lag = KinematicParams(law="lag")
+    field_only = replace(m, minima=replace(m.minima, escape="none", no_progress_s=0.0))
+    blind = simulate(field_only, _homes(), 120.0, lag)
+    assert not blind.done and blind.events_of("minimum_detected") == []
+    f = np.array([[t.field[s].magnitude_m for s in blind.sysids] for t in blind.ticks if t.t_s > 50.0])
+    assert np.median(f) > m.minima.f_small_m and np.mean(f < m.minima.f_small_m) < 0.3  # not a resting minimum
+    assert np.all(blind.pos_ned_m[-1][:, 0] < 40.0)
+    # the source reproduction (escape none) with the default detector: every vehicle detected, still trapped
+    src = simulate(replace(m, minima=replace(m.minima, escape="none")), _homes(), 120.0, lag)
+    det = src.events_of("minimum_detected")
+    assert not src.done and len({e["sysid"] for e in det}) == 3 and {e["criterion"] for e in det} == {"progress"}
+    # the default: detected, escaped upward, past the wall, safe
+    free = simulate(m, _homes(), 300.0, lag)
+    assert free.done and free.events_of("minimum_escaped")
+    assert {e["escape"] for e in free.events_of("minimum_detected")} == {"up"}
+    assert np.all(free.pos_ned_m[-1][:, 0] > 70.0)
+    assert free.min_obstacle_distance_m > 0.5 * R_SAV and free.min_separation_m > 0.5 * R_SAV
+
+
+@pytest.mark.parametrize("name", ["source_four_step.toml", "s_h1_line_to_triangle_moving.toml",
+                                  "s_h2_circle_swap.toml"])
+def test_progress_criterion_is_quiet_on_clear_missions_with_the_lagging_follower(name):
+    r = simulate(_mission(name), _homes(shift=1), 300.0, KinematicParams(law="lag"))
+    assert r.done and r.events_of("minimum_detected") == []

@@ -11,7 +11,7 @@ import pytest
 
 from autopilot.harness.children import console_script
 from autopilot.identification import IdentifierConfig
-from autopilot.identification.offline import identify_run, score, simulate_run
+from autopilot.identification.offline import ExperimentSettings, identify_run, score, simulate_run
 from autopilot.identification.reference import reference_derivatives
 from tests.fleet_run import skip_unless_runslow
 
@@ -68,9 +68,11 @@ def test_cli_single_run_prints_one_json_object():
 
 
 def test_turbulence_runs_are_seeded():
-    a = simulate_run("hover", "turbulence", "delta_col", seed=3)
-    b = simulate_run("hover", "turbulence", "delta_col", seed=3)
-    c = simulate_run("hover", "turbulence", "delta_col", seed=4)
+    short = ExperimentSettings(duration_s=2.0)
+    a = simulate_run("hover", "turbulence", "delta_col", seed=3, settings=short)
+    b = simulate_run("hover", "turbulence", "delta_col", seed=3, settings=short)
+    c = simulate_run("hover", "turbulence", "delta_col", seed=4, settings=short)
+    assert a.U.shape == (101, 15)
     assert np.array_equal(a.U, b.U) and np.array_equal(a.Y, b.Y)
     assert not np.array_equal(a.U, c.U)
 

@@ -315,7 +315,8 @@ class FrozenDesignModel:
 
 def table_from_json(obj: Mapping) -> tuple[dict, float | None]:
     """Estimates from the ID_PROTOCOL §3 JSON (``DerivativeTable.to_json_dict``, optionally
-    with ``speed_m_s``): (name -> Estimate, speed or None). Raises ValueError if malformed."""
+    with ``speed_m_s``, or the Zenoh ``estimates`` payload with ``condition_speed_m_s``):
+    (name -> Estimate, speed or None). Raises ValueError if malformed."""
     from autopilot.identification import Estimate
 
     if not isinstance(obj, Mapping) or not isinstance(obj.get("derivatives"), Mapping):
@@ -333,5 +334,5 @@ def table_from_json(obj: Mapping) -> tuple[dict, float | None]:
                                       int(d.get("n_used", 0) or 0))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"derivative {name!r}: {exc}") from None
-    speed = obj.get("speed_m_s")
+    speed = obj.get("speed_m_s", obj.get("condition_speed_m_s"))  # the latter: the Zenoh payload
     return out, (float(speed) if isinstance(speed, int | float) else None)
