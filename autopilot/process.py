@@ -57,14 +57,16 @@ from sitl.model.options import PHYSICAL
 #: LQR weights of the default design (see autopilot/control/design.py for the state order)
 #: (tuned on the nonlinear model in closed loop with the EKF: heave weight limited by the
 #: rotor-speed/governor coupling the design model does not contain -- stronger heave gains
-#: (R_col 100) limit-cycle on the collective). R_col 1000 and R_ped 1000 (were 300 and 50):
+#: (R_col 100) limit-cycle on the collective). R_col 1000 and R_ped 500 (were 300 and 50):
 #: with the servos and the one-step delay in the loop (xcell-margins) R_ped 50 put the yaw
 #: loop's crossover at 33 rad/s, on the servo bandwidth: unstable at 31.6 rad/s, and the SITL
 #: hover limit-cycled there (r std 0.63 rad/s, pedal rate-limited); R_col 300 had 5.3 dB.
+#: R_ped 1000 meets the margins but slows the yaw loop so much that the 20 m/s leg's
+#: cross-track grows (test_vehicle_flight); 500 is stable with 28-43 deg / 5.6-8.3 dB.
 DEFAULT_WEIGHTS = LqrWeights(
     q_state=(1.0, 1.0, 4.0, 8.0, 8.0, 30.0, 0.5, 0.5, 5.0, 0.1, 0.1),
     q_integral=(0.3, 0.3, 1.0, 2.0),
-    r_input=(3000.0, 3000.0, 1000.0, 1000.0),
+    r_input=(3000.0, 3000.0, 1000.0, 500.0),
 )
 
 

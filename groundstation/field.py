@@ -21,6 +21,21 @@ sphere grows only toward what the vehicle approaches, so a formation moving as a
 relative speed) keeps its neighbours at exactly r_sav and its zero field, while two vehicles
 closing fast start to repel earlier (the stopping distance grows with speed).
 
+**Head-on term** (gs-fix, ``k_tan``, default 1; 0 = the source): a symmetric head-on pair's
+repulsion is exactly along the line between them, so with real vehicle lag they either stall
+face to face or run through each other (SITL: 0.59-0.99 m truth). F_ca gets, for every pair
+within its radius, the horizontal part
+
+    k_tan |F_pair| max(0, g_i . u_ij) right(u_ij),   u_ij = horizontal unit p_j - p_i,
+                                                   g_i = horizontal unit p_i0 - p_i (0 within f_min)
+
+(right(): the direction 90 deg clockwise seen from above, north -> east): a vehicle whose slot
+lies beyond another vehicle veers to its right, both of a head-on pair do, so they pass each
+other like ships (port to port), the same sense as the roundabout escape in ``minima.py``.
+A vehicle in its slot, or moving away from the other, gets none, so formations keep their
+zero field. Together with the default closing-speed radius (k_sav = 3 s) it held a SITL
+head-on swap 5.2 m apart (k_sav = 2) where the source's field let them pass at 0.99 m.
+
 Decisions:
 
 * eps enters both repulsion terms (continuous at r_i, finite at 0; see ``params.py``).

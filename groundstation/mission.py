@@ -18,12 +18,12 @@ Format (every table and key optional unless marked; the defaults are the source'
     k_oa = 165.0     # obstacle-avoidance gain (m^2); default: k_ca (AMBIG-21)
     rate_hz = 10.0   # field/setpoint rate (Hz of sim time)
     k_v = 0.0        # s, dynamic cap f_max + k_v |v| (6.11) (AMBIG-22)
-    k_sav = 2.0      # s, dynamic radius r_sav + k_sav |v| P(39) (AMBIG-22; the source: 0)
+    k_sav = 3.0      # s, dynamic radius r_sav + k_sav |v| P(39) (AMBIG-22; the source: 0)
     eps = 0.001      # m, regularisation of the repulsion
     f_vl_max = 0.0   # m, limit of the VL attraction alone; 0 = off (AMBIG-20)
-    sav_speed = "closing"  # k_sav grows the radius with the "own" speed (P(39), the source) or the pair's "closing" speed
+    sav_speed = "closing"  # k_sav grows the radius with the "own" speed (P(39), the source) or the "closing" speed
     sav_deadband = 0.5 # m/s, "closing": closing speeds below this do not grow the radius
-    k_tan = 2.0      # -, right-hand part of a head-on vehicle repulsion (fraction of it); 0 = off (the source)
+    k_tan = 1.0      # -, right-hand part of a head-on vehicle repulsion (fraction of it); 0 = off (the source)
 
     [minima]         # local-minimum detector and escape (spec §4.7)
     detect = true        # report stalls

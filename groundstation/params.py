@@ -6,7 +6,7 @@ keys); the attribute names carry units, the TOML keys are the short names in the
 Decisions (the source gives no value, spec §4.6 / §7.3):
 
 * ``k_oa`` defaults to ``k_ca`` (AMBIG-21); ``k_v`` defaults to 0 (AMBIG-22), the tables'
-  behaviour. ``k_sav`` defaults to 2 s with ``sav_speed = "closing"`` and ``k_tan`` to 2
+  behaviour. ``k_sav`` defaults to 3 s with ``sav_speed = "closing"`` and ``k_tan`` to 1
   (gs-fix, head-on protection: a symmetric head-on crossing of two SITL X-Cells came within
   0.59 m with the source's k_sav = 0, the field alone starting to repel at r_sav = 11 m while
   they closed at up to 20 m/s); the source is ``k_sav = 0, sav_speed = "own", k_tan = 0``
@@ -44,12 +44,16 @@ class FieldParams:
     k_oa: float = 165.0  # k_oa: obstacle-avoidance gain (m^2); default = k_ca
     rate_hz: float = 10.0  # rate_hz: field and setpoint rate, sim time (Hz)
     k_v_s: float = 0.0  # k_v: dynamic cap F*_max = f_max + k_v |v| (s) (6.11)
-    k_sav_s: float = 2.0  # k_sav: dynamic radius r = r_sav + k_sav |v| (s) P(39); the source: 0 (gs-fix: 2)
+    k_sav_s: float = 3.0  # k_sav: dynamic radius r = r_sav + k_sav |v| (s) P(39); the source: 0 (gs-fix: 3)
     eps_m: float = 1e-3  # eps: regularisation of the 1/d repulsion (m)
     f_vl_max_m: float = 0.0  # f_vl_max: limit of |F_vl| (m); 0 = off (AMBIG-20)
     sav_speed: str = "closing"  # sav_speed: k_sav uses the "own" speed |v_i| (P(39)) or the pair's "closing" speed
     sav_deadband_m_s: float = 0.5  # sav_deadband: closing speeds below this do not grow the radius (m/s)
-    k_tan: float = 2.0  # k_tan: right-hand part of a head-on vehicle repulsion, fraction of it (-); 0 = off
+    k_tan: float = 1.0  # k_tan: right-hand part of a head-on vehicle repulsion, fraction of it (-); 0 = off
+
+
+#: the source's field exactly (Table A.4 with k_sav = 0, the own-speed radius, no head-on term)
+SOURCE_FIELD_PARAMS = FieldParams(k_sav_s=0.0, sav_speed="own", k_tan=0.0)
 
 
 @dataclass(frozen=True)

@@ -207,3 +207,20 @@ def run_sitl_cli_many():
             return {name: f.result() for name, f in futures.items()}
 
     return run
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", default=False,
+                     help="also run the tests marked slow (soak runs, full scenario grids); "
+                          "XCELL_RUNSLOW=1 does the same")
+
+
+def pytest_collection_modifyitems(config, items):
+    import os
+
+    if config.getoption("--runslow") or os.environ.get("XCELL_RUNSLOW") == "1":
+        return
+    skip = pytest.mark.skip(reason="slow: run with --runslow (or XCELL_RUNSLOW=1)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

@@ -64,3 +64,29 @@ def test_wall_fires_the_minimum_detector_and_the_escape_gets_past(request, tmp_p
     assert summary["local_minima"]["escapes"] >= 1, summary["local_minima"]
     assert_converged(summary, out)
     assert summary["min_obstacle_distance_m"] >= 0.5 * summary["r_sav_m"], summary
+
+
+#: 2 vehicles, line abreast along north turned by 180 deg: the slots swap the vehicles' homes, a
+#: symmetric head-on crossing (gs-fix; the source's field, k_sav = 0 / k_tan = 0, let two SITL
+#: X-Cells pass at 0.59-0.99 m truth)
+HEAD_ON_MISSION = """
+[mission]
+name = "head-on swap"
+vehicles = 2
+
+[[step]]
+formation = "line"
+leader = [0.0, 0.0, 8.0]
+heading_deg = 180.0
+"""
+
+
+def test_head_on_swap_is_held_apart_by_the_default_field(tmp_path):
+    """Two real vehicles swapping places head-on with the default [field] (closing-speed radius
+    k_sav = 3 s, right-hand head-on term k_tan = 1): step reached, never closer than 0.5 r_sav (truth)."""
+    mission = tmp_path / "head_on.toml"
+    mission.write_text(HEAD_ON_MISSION)
+    rc, out, summary = run_fleet(mission, tmp_path, "udp", count=2, extra=["--max-mission-s", "120"])
+    assert summary is not None, f"no summary (exit {rc}):\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
+    assert_converged(summary, out)
+    assert rc == 0, out[-2000:]

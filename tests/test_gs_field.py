@@ -10,9 +10,9 @@ import pytest
 
 from groundstation import formation as fm
 from groundstation.field import clamp, compute_field, repulsion_magnitude
-from groundstation.params import FieldParams
+from groundstation.params import SOURCE_FIELD_PARAMS, FieldParams
 
-A4 = FieldParams()  # Table A.4
+A4 = SOURCE_FIELD_PARAMS  # Table A.4 (the source: no closing radius, no head-on term)
 
 
 def _reference_field(p, s, prm: FieldParams, obs=None):
@@ -178,3 +178,20 @@ def test_inter_vehicle_term_is_the_per_pair_sum():
     res = compute_field(p, s, prm)
     # vehicle 0: sum_j K_ij((p_j - p_0) - (s_j - s_0)) = 0.1 * ((-1, 0, 0) + (0, -2, 0))
     assert res.f_ij[0] == pytest.approx([-0.1, -0.2, 0.0])
+
+
+def test_head_on_term_turns_both_vehicles_to_their_right():
+    # two vehicles 8 m apart on the north axis, each with its slot behind the other (a swap)
+    p = np.array([[4.0, 0.0, -15.0], [-4.0, 0.0, -15.0]])
+    slots = np.array([[-10.0, 0.0, -15.0], [10.0, 0.0, -15.0]])
+    params = FieldParams()  # the default has the head-on term (k_tan = 1)
+    plain = compute_field(p, slots, replace(params, k_tan=0.0))
+    turned = compute_field(p, slots, params)
+    assert np.abs(plain.f_ca[:, 1]).max() == 0.0  # the source's repulsion: along the line only
+    rep = A4.k_ca / (8.0 + A4.eps_m) - A4.k_ca / (11.0 + A4.eps_m)
+    # vehicle 0 heads south (to its slot and to vehicle 1): right of south is west; vehicle 1: east
+    assert turned.f_ca[0, 1] == pytest.approx(-rep) and turned.f_ca[1, 1] == pytest.approx(rep)
+    assert turned.f_ca[:, 0] == pytest.approx(plain.f_ca[:, 0]) and np.all(turned.f_ca[:, 2] == 0.0)
+    # a vehicle moving away from the other (slot on the far side) or sitting in its slot gets none
+    away = compute_field(p, np.array([[10.0, 0.0, -15.0], [-4.0, 0.0, -15.0]]), params)
+    assert np.abs(away.f_ca[:, 1]).max() == 0.0

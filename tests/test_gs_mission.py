@@ -10,7 +10,7 @@ import pytest
 
 from groundstation.mission import MissionError, load_mission, loads_mission
 from groundstation.obstacles import points_in_polygon_2d, sample_polygon, sample_polyline
-from groundstation.params import FieldParams
+from groundstation.params import SOURCE_FIELD_PARAMS
 
 MISSIONS = Path(__file__).resolve().parents[1] / "groundstation" / "missions"
 SHIPPED = sorted(MISSIONS.glob("*.toml"))
@@ -31,7 +31,7 @@ def test_every_shipped_mission_loads_and_checks_for_3_to_6_vehicles(path):
 
 def test_source_four_step_is_the_source_mission_with_table_a4():
     m = load_mission(MISSIONS / "source_four_step.toml")
-    assert m.field == FieldParams()
+    assert m.field == SOURCE_FIELD_PARAMS
     assert [s.formation for s in m.steps] == ["circle", "circle", "line", "triangle"]
     assert m.steps[0].leader_ned_m is None  # at the initial position (the centroid)
     assert m.steps[1].leader_ned_m == pytest.approx([15.0, 0.0, -15.0])  # north, east, UP -> NED
@@ -44,7 +44,8 @@ def test_defaults_are_table_a4():
     f = m.field
     assert (f.f_max_m, f.f_min_m, f.r_sav_m, f.k_vl, f.k_ij, f.k_ca, f.k_oa, f.rate_hz) == \
         (15.0, 2.0, 11.0, 1.0, 0.1, 165.0, 165.0, 10.0)
-    assert (f.k_v_s, f.k_sav_s, f.f_vl_max_m) == (0.0, 0.0, 0.0)
+    assert (f.k_v_s, f.f_vl_max_m) == (0.0, 0.0)
+    assert (f.k_sav_s, f.sav_speed, f.k_tan) == (3.0, "closing", 1.0)  # gs-fix: head-on protection on
     assert m.minima.detect and m.minima.escape == "tangent"
 
 

@@ -14,6 +14,7 @@ import pytest
 from groundstation.field import compute_field
 from groundstation.kinematic import KinematicParams, simulate
 from groundstation.mission import MissionError, load_mission, loads_mission
+from groundstation.params import SOURCE_FIELD_PARAMS
 from groundstation.planner import Planner, VehicleState
 
 MISSIONS = Path(__file__).resolve().parents[1] / "groundstation" / "missions"
@@ -171,11 +172,17 @@ def test_scenarios_with_noisy_flight_and_the_source_point_mass(name, law):
 
 def test_s_h2_symmetric_deadlock_is_unlocked_by_the_roundabout_escape():
     # homes on the circle's own slots: the 180 deg swap sends all three straight through the centre
+    # (without the head-on term k_tan, which otherwise turns them right before they stall, below)
     m = _mission("s_h2_circle_swap.toml")
+    m = replace(m, field=replace(m.field, k_tan=0.0))
     r = simulate(m, _homes(shift=1), 300.0, KinematicParams())
     det = r.events_of("minimum_detected")
     assert det and {e["escape"] for e in det} == {"right"}
     assert r.done and r.min_separation_m > 0.5 * R_SAV
+    # the default head-on term: they pass round the centre without stalling
+    ahead = simulate(_mission("s_h2_circle_swap.toml"), _homes(shift=1), 300.0, KinematicParams())
+    assert ahead.done and ahead.events_of("minimum_detected") == [] and ahead.t_done_s < r.t_done_s
+    assert ahead.min_separation_m > 0.5 * R_SAV
     # without the escape the stall is still detected; it is a saddle, round-off finally tips it over
     saddle = simulate(replace(m, minima=replace(m.minima, escape="none")), _homes(shift=1), 300.0, KinematicParams())
     assert saddle.events_of("minimum_detected")
@@ -284,3 +291,31 @@ def test_lagging_follower_limit_cycles_at_the_wall_and_the_progress_criterion_ca
 def test_progress_criterion_is_quiet_on_clear_missions_with_the_lagging_follower(name):
     r = simulate(_mission(name), _homes(shift=1), 300.0, KinematicParams(law="lag"))
     assert r.done and r.events_of("minimum_detected") == []
+
+
+_HEAD_ON = """
+[mission]
+name = "head-on swap"
+vehicles = 2
+[[step]]
+formation = "line"
+leader = [0.0, 0.0, 8.0]
+heading_deg = 0.0
+"""
+
+
+def test_symmetric_head_on_swap_is_held_apart_by_the_default_field():
+    # gs-shell's first home layout on the SITL: the line slots swap two vehicles head-on (truth 0.59 m)
+    m = loads_mission(_HEAD_ON)
+    homes = {1: np.array([7.15, 0.0, -8.0]), 2: np.array([-7.15, 0.0, -8.0])}
+    source = replace(m, field=SOURCE_FIELD_PARAMS)
+    for law in ("velocity", "lag"):
+        r = simulate(source, homes, 120.0, KinematicParams(law=law))
+        assert r.min_separation_m < 0.25 * R_SAV  # the source's field lets them (almost) collide
+    for law in ("velocity", "force", "lag"):
+        r = simulate(m, homes, 120.0, KinematicParams(law=law))
+        assert r.done and r.min_separation_m > 0.5 * R_SAV, law
+    # each protection alone is not enough for the lagging follower
+    for part in ({"k_tan": 0.0}, {"k_sav_s": 0.0}):
+        r = simulate(replace(m, field=replace(m.field, **part)), homes, 120.0, KinematicParams(law="lag"))
+        assert not r.done or r.min_separation_m < 0.5 * R_SAV, part

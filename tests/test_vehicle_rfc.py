@@ -57,7 +57,8 @@ def test_fault_detected_and_mode_change_in_hover_is_bumpless(tmp_path):
     assert any(x.startswith("RFC: mode 0") for x in texts)
     for x in texts:  # every swap (redesign or back to fixed gains) reports its command step
         if "swapped in" in x:
-            assert "command step" in x
+            step = float(x.rsplit("step ", 1)[1].split(" rad")[0])
+            assert step < 1e-9, x
     _, tr = load_truth(v.truth_path())
     t = tr["t_s"]
     pos = np.column_stack([tr["x_n"], tr["y_e"], tr["z_d"]])

@@ -653,7 +653,7 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      "integrator"),
     ("XC_LQR_R_CYC", F, 3000.0, 1.0, 1e6, "1/rad^2", "LQR weight on cyclic pitch"),
     ("XC_LQR_R_COL", F, 1000.0, 1.0, 1e6, "1/rad^2", "LQR weight on collective pitch"),
-    ("XC_LQR_R_PED", F, 1000.0, 1.0, 1e6, "1/rad^2", "LQR weight on tail-rotor pitch"),
+    ("XC_LQR_R_PED", F, 500.0, 1.0, 1e6, "1/rad^2", "LQR weight on tail-rotor pitch"),
     ("XC_VEL_ERR_MAX", F, 3.0, 0.5, 10.0, "m/s", "Velocity error the controller acts on "
      "(bounds the attitude a velocity step asks for)"),
     ("XC_YAWRATE_MAX", F, 45.0, 5.0, 180.0, "deg/s", "Maximum commanded yaw rate"),

@@ -10,23 +10,21 @@ Keys (ARCHITECTURE §5, FLEET_PROTOCOL §B), ``<sysid>`` the decimal MAVLink sys
 Parameters, missions, commands, telemetry streams and SET_MESSAGE_INTERVAL therefore work
 over Zenoh exactly as over UDP: the GCS server sees just another link.
 
-Threading: Zenoh delivers ``rx`` samples on its own thread. The callback appends the bytes to
-a deque and writes one byte to a non-blocking pipe; :meth:`fileno` is the pipe's read end,
-so the link manager's single ``select`` wakes up for Zenoh input like for a socket, and
-:meth:`read_chunks` (on the loop's thread) drains the pipe first, then the deque. A full
-pipe only means a wake-up is already pending. Nothing else is shared between the threads.
+Threading: Zenoh delivers ``rx`` samples on its own thread; the callback puts the bytes in a
+:class:`~autopilot.mavlink.wakequeue.WakeQueue`, whose pipe is :meth:`fileno`, so the link
+manager's single ``select`` wakes up for Zenoh input like for a socket, and
+:meth:`read_chunks` (on the loop's thread) drains it. Nothing else is shared between the
+threads.
 """
 
 from __future__ import annotations
 
-import collections
 import logging
-import os
-import threading
 from typing import Any
 
 from autopilot.mavlink.links import Link
 from autopilot.mavlink.tlog import TlogWriter
+from autopilot.mavlink.wakequeue import WakeQueue
 
 log = logging.getLogger(__name__)
 
@@ -57,19 +55,12 @@ class ZenohLink(Link):
         sysid = system_id if key_sysid is None else key_sysid
         self.tx_key = tx_key(sysid)
         self.rx_key = rx_key(sysid)
-        self.rx_dropped = 0
-        self._queue: collections.deque[bytes] = collections.deque()
-        self._fd_lock = threading.Lock()  # the callback never writes to a closed (reused) fd
-        self._fds_open = True
-        self._rfd, self._wfd = os.pipe()
-        os.set_blocking(self._rfd, False)
-        os.set_blocking(self._wfd, False)
+        self._rx = WakeQueue(MAX_RX_QUEUE)
         try:
             self._pub = session.declare_publisher(self.tx_key)
             self._sub = session.declare_subscriber(self.rx_key, self._on_sample)
         except Exception:
-            os.close(self._rfd)
-            os.close(self._wfd)
+            self._rx.close()
             raise
 
     # -- Zenoh thread -----------------------------------------------------------------------
@@ -83,44 +74,19 @@ class ZenohLink(Link):
             return
         if not data:
             return
-        q = self._queue
-        if len(q) >= MAX_RX_QUEUE:
-            try:
-                q.popleft()
-                self.rx_dropped += 1
-            except IndexError:
-                pass
-        q.append(data)
-        with self._fd_lock:
-            if not self._fds_open:
-                return
-            try:
-                os.write(self._wfd, b"\0")
-            except (BlockingIOError, InterruptedError):
-                pass  # a wake-up is pending already
-            except OSError:
-                pass
+        self._rx.put(data)
 
     # -- loop thread ------------------------------------------------------------------------
+    @property
+    def rx_dropped(self) -> int:
+        """rx samples dropped because the loop fell MAX_RX_QUEUE behind."""
+        return self._rx.dropped
+
     def fileno(self) -> int:
-        return self._rfd
+        return self._rx.fileno()
 
     def read_chunks(self) -> list[bytes]:
-        try:
-            while os.read(self._rfd, 4096):
-                pass
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError:
-            return []
-        q = self._queue
-        chunks: list[bytes] = []
-        while q:
-            try:
-                chunks.append(q.popleft())
-            except IndexError:
-                break
-        return chunks
+        return self._rx.drain()
 
     def _write(self, frame: bytes) -> bool:
         try:
@@ -137,10 +103,4 @@ class ZenohLink(Link):
                 ent.undeclare()
             except Exception:
                 pass
-        with self._fd_lock:
-            self._fds_open = False
-            for fd in (self._rfd, self._wfd):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+        self._rx.close()

@@ -157,7 +157,8 @@ class Reconfigurator:
         bump = proc.flight.ctl.redesign(schedule, bumpless=True)
         self.last_bump_rad = bump
         self._flying_schedule = flying
-        self._text(proc, t_s, SEV_INFO, f"RFC: {what} swapped in (command step {bump:.1e} rad)", "swap")
+        # one STATUSTEXT (<= 50 characters): "RFC: redesign 25% swapped in, step 1e-17 rad"
+        self._text(proc, t_s, SEV_INFO, f"RFC: {what} swapped in, step {bump:.0e} rad", "swap")
 
     def _redesign_logic(self, t_s: float, proc) -> None:
         if self._pending is not None:
@@ -172,7 +173,7 @@ class Reconfigurator:
                     self._holdoff_until = t_s + self.reject_holdoff_s
                 else:
                     self._swap(proc, t_s, list(out.schedule), out.schedule,
-                               f"redesign ({100 * change:.0f}% model change)")
+                               f"redesign {100 * change:.0f}%")
                 self._designed_from = model
             return
         if t_s < self._next_check_t or t_s < self._holdoff_until:

@@ -36,6 +36,9 @@ class FleetTransport:
 
     def __init__(self, sysids: list[int]) -> None:
         self.sysids = [int(s) for s in sysids]
+        #: one :class:`autopilot.mavlink.links.Link` per vehicle, by system id
+        self.links: dict[int, Any] = {}
+        self._last_flush_s = -1.0
 
     def poll(self, timeout_s: float, now_s: float) -> list[tuple[int, Any]]:
         raise NotImplementedError
@@ -60,10 +63,16 @@ class FleetTransport:
         """Publish one fleet event (Zenoh ``xcell/fleet/events``; no-op on UDP)."""
 
     def flush(self, now_s: float) -> None:
-        """Flush the links' tlogs (sim-time paced)."""
+        """Flush the links' tlogs, at most once per second of sim time."""
+        if now_s - self._last_flush_s < 1.0 and now_s >= self._last_flush_s:
+            return
+        self._last_flush_s = now_s
+        for lk in self.links.values():
+            if lk.tlog is not None:
+                lk.tlog.flush()
 
     def counters(self) -> dict[int, dict[str, int]]:
-        return {}
+        return {sid: lk.counters() for sid, lk in self.links.items()}
 
     def close(self) -> None:
         """Close every link (idempotent)."""

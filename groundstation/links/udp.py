@@ -45,7 +45,6 @@ class UdpTransport(FleetTransport):
             self.close()
             raise OSError(exc.errno, f"ground station cannot bind UDP {host}:{port} for vehicle {sid}: "
                                      f"{exc.strerror} (another ground station or MAVSDK client?)") from exc
-        self._last_flush_s = -1.0
 
     def poll(self, timeout_s: float, now_s: float) -> list[tuple[int, Any]]:
         links = [lk for lk in self.links.values() if not lk.closed]
@@ -67,17 +66,6 @@ class UdpTransport(FleetTransport):
     def send(self, sysid: int, msg: Any, now_s: float) -> bool:
         link = self.links.get(int(sysid))
         return link is not None and link.send_message(msg, now_s)
-
-    def flush(self, now_s: float) -> None:
-        if now_s - self._last_flush_s < 1.0 and now_s >= self._last_flush_s:
-            return
-        self._last_flush_s = now_s
-        for lk in self.links.values():
-            if lk.tlog is not None:
-                lk.tlog.flush()
-
-    def counters(self) -> dict[int, dict[str, int]]:
-        return {sid: lk.counters() for sid, lk in self.links.items()}
 
     def close(self) -> None:
         for lk in self.links.values():

@@ -23,12 +23,9 @@ default), ``client``/``peer`` to join an existing router.
 
 from __future__ import annotations
 
-import collections
 import json
 import logging
-import os
 import select
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +33,7 @@ import zenoh
 
 from autopilot.mavlink.links import Link
 from autopilot.mavlink.tlog import TlogWriter
+from autopilot.mavlink.wakequeue import WakeQueue
 from groundstation.links import GCS_COMPONENT_ID, GCS_SYSTEM_ID, FleetTransport
 
 log = logging.getLogger(__name__)
@@ -114,16 +112,10 @@ class ZenohTransport(FleetTransport):
         super().__init__(sysids)
         self.session = session
         self.links: dict[int, _VehiclePeer] = {}
-        self._queue: collections.deque[tuple[int, bytes]] = collections.deque()
+        self._rx = WakeQueue(MAX_QUEUE)  # (sysid, bytes) from the Zenoh threads
         self._states: dict[int, dict] = {}
         self._alive: dict[int, bool] = {}
-        self.rx_dropped = 0
-        self._rfd, self._wfd = os.pipe()
-        os.set_blocking(self._rfd, False)
-        os.set_blocking(self._wfd, False)
-        self._fd_lock = threading.Lock()
         self._open = True
-        self._last_flush_s = -1.0
         for sid in self.sysids:
             tlog = TlogWriter(Path(log_dir) / f"gcs_sys{sid}_zenoh.tlog") if log_dir else None
             self.links[sid] = _VehiclePeer(session, sid, tlog)
@@ -136,15 +128,6 @@ class ZenohTransport(FleetTransport):
         ]
 
     # -- Zenoh threads ------------------------------------------------------------------------
-    def _wake(self) -> None:
-        with self._fd_lock:
-            if not self._open:
-                return
-            try:
-                os.write(self._wfd, b"\0")
-            except OSError:  # full pipe: a wake-up is pending already
-                pass
-
     def _on_tx(self, sample: Any) -> None:
         sid = _sysid_of(str(sample.key_expr))
         if sid is None or sid not in self.links:
@@ -153,11 +136,7 @@ class ZenohTransport(FleetTransport):
             data = sample.payload.to_bytes()
         except Exception:
             return
-        if len(self._queue) >= MAX_QUEUE:
-            self.rx_dropped += 1
-            return
-        self._queue.append((sid, data))
-        self._wake()
+        self._rx.put((sid, data))
 
     def _on_state(self, sample: Any) -> None:
         sid = _sysid_of(str(sample.key_expr))
@@ -175,26 +154,17 @@ class ZenohTransport(FleetTransport):
         if sid is None:
             return
         self._alive[sid] = sample.kind == zenoh.SampleKind.PUT
-        self._wake()
+        self._rx.wake()
 
     # -- loop thread ---------------------------------------------------------------------------
     def poll(self, timeout_s: float, now_s: float) -> list[tuple[int, Any]]:
-        if not self._queue:
+        if not len(self._rx):
             try:
-                select.select([self._rfd], [], [], max(0.0, timeout_s))
+                select.select([self._rx], [], [], max(0.0, timeout_s))
             except (OSError, ValueError):
                 return []
-        try:
-            while os.read(self._rfd, 4096):
-                pass
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError:
-            return []
         out: list[tuple[int, Any]] = []
-        q = self._queue
-        while q:
-            sid, data = q.popleft()
+        for sid, data in self._rx.drain():
             link = self.links[sid]
             for msg in link.parse(data, now_s):
                 if msg.get_srcSystem() == sid:
@@ -204,6 +174,11 @@ class ZenohTransport(FleetTransport):
     def send(self, sysid: int, msg: Any, now_s: float) -> bool:
         link = self.links.get(int(sysid))
         return link is not None and link.send_message(msg, now_s)
+
+    @property
+    def rx_dropped(self) -> int:
+        """MAVLink samples dropped because the loop fell MAX_QUEUE behind."""
+        return self._rx.dropped
 
     def alive(self, sysid: int) -> bool | None:
         return self._alive.get(int(sysid))
@@ -224,17 +199,6 @@ class ZenohTransport(FleetTransport):
         except Exception as exc:
             log.debug("zenoh publish failed: %r", exc)
 
-    def flush(self, now_s: float) -> None:
-        if now_s - self._last_flush_s < 1.0 and now_s >= self._last_flush_s:
-            return
-        self._last_flush_s = now_s
-        for lk in self.links.values():
-            if lk.tlog is not None:
-                lk.tlog.flush()
-
-    def counters(self) -> dict[int, dict[str, int]]:
-        return {sid: lk.counters() for sid, lk in self.links.items()}
-
     def close(self) -> None:
         if not self._open:
             return
@@ -245,13 +209,8 @@ class ZenohTransport(FleetTransport):
                 pass
         for lk in self.links.values():
             lk.close()
-        with self._fd_lock:
-            self._open = False
-            for fd in (self._rfd, self._wfd):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+        self._open = False
+        self._rx.close()
 
 
 def _json_default(obj: Any) -> Any:
