@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mission")
     ap.add_argument("--count", type=int, default=3)
-    ap.add_argument("--law", choices=("velocity", "force"), default="velocity")
+    ap.add_argument("--law", choices=("velocity", "force", "lag"), default="velocity")
     ap.add_argument("--noise", type=float, default=0.0, help="velocity noise std per substep (m/s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--a-max", type=float, default=3.0)
