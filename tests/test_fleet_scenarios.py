@@ -2,8 +2,10 @@
 ``xcell-fleet`` as ground station) over both transports, judged on the SITLs' truth logs.
 
 By default each behaviour runs once, the transports alternating so both are covered; the rest
-of the scenario x transport matrix is ``slow`` (``--runslow`` / XCELL_RUNSLOW=1). Lockstep
-(``--speedup 0``); each run ~1-2 min of wall time on a loaded 2-core machine.
+of the scenario x transport matrix is ``slow`` (``--runslow`` / XCELL_RUNSLOW=1), and so is S-H3
+(~110 s of wall time on a quiet 2-core machine; the default suite must stay well under 20 min;
+its kinematic counterpart is in tests/test_gs_planner.py). Lockstep (``--speedup 0``); each run
+~1-2 min of wall time on a quiet 2-core machine.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import pytest
 from tests.fleet_run import MISSIONS, assert_converged, run_fleet, skip_unless_runslow, vehicle_errors
 
 DEFAULT_TRANSPORT = {"s_h1": "zenoh", "s_h2": "udp", "s_h3": "udp", "wall": "zenoh"}
+#: scenarios whose every transport is slow-only (budget of the default suite)
+SLOW_ONLY = {"s_h3"}
 MISSION_FILE = {"s_h1": "s_h1_line_to_triangle_moving.toml", "s_h2": "s_h2_circle_swap.toml",
                 "s_h3": "s_h3_power_line.toml", "wall": "wall_trap.toml"}
 
@@ -21,7 +25,8 @@ def _cases(names):
     out = []
     for name in names:
         for transport in ("udp", "zenoh"):
-            marks = () if DEFAULT_TRANSPORT[name] == transport else (pytest.mark.slow,)
+            default = DEFAULT_TRANSPORT[name] == transport and name not in SLOW_ONLY
+            marks = () if default else (pytest.mark.slow,)
             out.append(pytest.param(name, transport, marks=marks, id=f"{name}-{transport}"))
     return out
 

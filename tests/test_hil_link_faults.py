@@ -140,6 +140,7 @@ def test_free_run_holds_the_last_controls_through_loss_and_fails_safe_when_they_
     assert run.stderr_text.count("no controls: fail-safe") == 2
 
 
+@pytest.mark.slow  # ~65-80 s of wall time on a quiet machine: --runslow
 def test_vehicle_hovers_through_5_percent_loss():
     """A real xcell-vehicle, lockstep, 5 % loss both ways: it takes off and hovers within
     1.5 m horizontally and 0.5 m vertically of its hover point (the perfect link's hover of this

@@ -60,6 +60,7 @@ def test_shipped_waypoint_file_flies_to_the_end_with_a_report(tmp_path):
     assert s["max_height_m"] == pytest.approx(30.0, abs=1.5)  # the loiter item's altitude
 
 
+@pytest.mark.slow  # ~65-80 s of wall time on a quiet machine: --runslow
 def test_shipped_plan_flies_to_the_end_with_a_report(tmp_path):
     plan = json.loads((DATA / "xcell_demo.plan").read_text())
     items = plan["mission"]["items"]
