@@ -45,7 +45,8 @@ class FleetTransport:
 
     def send(self, sysid: int, msg: Any, now_s: float) -> bool:
         """Pack ``msg`` with the vehicle's link encoder and send it; False if it could not."""
-        raise NotImplementedError
+        link = self.links.get(int(sysid))
+        return link is not None and link.send_message(msg, now_s)
 
     def alive(self, sysid: int) -> bool | None:
         """Liveliness of the vehicle: True / False when the transport knows, None when it

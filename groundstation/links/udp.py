@@ -63,10 +63,6 @@ class UdpTransport(FleetTransport):
                         out.append((sid, msg))
         return out
 
-    def send(self, sysid: int, msg: Any, now_s: float) -> bool:
-        link = self.links.get(int(sysid))
-        return link is not None and link.send_message(msg, now_s)
-
     def close(self) -> None:
         for lk in self.links.values():
             lk.close()

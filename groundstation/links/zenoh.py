@@ -171,10 +171,6 @@ class ZenohTransport(FleetTransport):
                     out.append((sid, msg))
         return out
 
-    def send(self, sysid: int, msg: Any, now_s: float) -> bool:
-        link = self.links.get(int(sysid))
-        return link is not None and link.send_message(msg, now_s)
-
     @property
     def rx_dropped(self) -> int:
         """MAVLink samples dropped because the loop fell MAX_QUEUE behind."""
