@@ -131,6 +131,12 @@ def release_instance(instance: int) -> None:
         _close_all(fds)
 
 
+def newest_truth_log(log_dir: str, instance: int) -> str | None:
+    """The newest ``sitl-<instance>-*.truth`` in ``log_dir`` (the SITL's file name), or None."""
+    files = glob.glob(os.path.join(log_dir, f"sitl-{int(instance)}-*.truth"))
+    return max(files, key=os.path.getmtime) if files else None
+
+
 def free_instances(n: int, start: int = 20, stop: int = MAX_INSTANCE, exclude: Iterable[int] = ()) -> list[int]:
     """``n`` instance numbers in ``start..stop`` (not in ``exclude``) whose ports are all free
     now and that no other run holds; they are reserved for this process until
@@ -359,8 +365,7 @@ class VehicleProcess:
     # --- logs -------------------------------------------------------------------------------------
     def truth_path(self) -> str | None:
         """The newest truth log of this instance in ``log_dir`` (None before the SITL wrote one)."""
-        files = glob.glob(os.path.join(self.cfg.log_dir, f"sitl-{self.instance}-*.truth"))
-        return max(files, key=os.path.getmtime) if files else None
+        return newest_truth_log(self.cfg.log_dir, self.instance)
 
     def tlog_paths(self) -> list[str]:
         """The autopilot's ``.tlog`` files (one per MAVLink link) of this vehicle in ``log_dir``."""

@@ -19,8 +19,6 @@ without it the summary has no truth-based numbers. Exit status as ``xcell-fleet`
 from __future__ import annotations
 
 import argparse
-import glob
-import os
 import signal
 import sys
 import time
@@ -56,6 +54,7 @@ def _bad(msg: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from autopilot.harness.launch import newest_truth_log
     from groundstation.mission import MissionError, load_mission
     from groundstation.process import GroundStationConfig
     from groundstation.runner import check_rate, finish_report, fleet_origin, make_ground_station, takeoff_alt_m
@@ -134,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     truth = {}
     if args.truth_dir:
         for s in sysids:
-            files = glob.glob(os.path.join(args.truth_dir, f"sitl-{s - 1}-*.truth"))
-            truth[s] = max(files, key=os.path.getmtime) if files else None
+            truth[s] = newest_truth_log(args.truth_dir, s - 1)
     summary, paths = finish_report(gs, mission, truth, args.report, origin, args.transport, args.speedup, wall_s)
     if args.report is None:
         import json
