@@ -128,26 +128,8 @@ def process_batch(ws: WorkerState, t_s: np.ndarray, rows: np.ndarray) -> Derivat
 
 
 def _decimate(dec: Decimator, t_s: np.ndarray, rows: np.ndarray) -> list[tuple[float, np.ndarray]]:
-    """The 50 Hz (time, sample) pairs a batch gives: :meth:`Decimator.push` row by row, or --
-    the same filter, state and emission phase (transposed direct form II second-order
-    sections, as scipy's ``sosfilt``) -- in one vectorised call when the batch is finite and the
-    filter has started (40 ``push`` calls cost ~10x more). Uses the Decimator's state
-    attributes ``_z``, ``_k``, ``_bad``: a ``push_batch`` in the core would replace this."""
-    from scipy.signal import sosfilt
-
-    n = len(t_s)
-    if dec._z is not None and not dec._bad and bool(np.all(np.isfinite(rows))):
-        y, dec._z = sosfilt(dec.sos, rows, axis=0, zi=dec._z)
-        k0 = dec._k
-        dec._k += n
-        first = (-k0) % dec.factor
-        return [(float(t_s[i]), y[i].copy()) for i in range(first, n, dec.factor)]
-    out = []
-    for k in range(n):
-        d = dec.push(rows[k])
-        if d is not None:
-            out.append((float(t_s[k]), d))
-    return out
+    """The 50 Hz (time, sample) pairs a batch of 400 Hz rows gives (:meth:`Decimator.push_batch`)."""
+    return [(float(t_s[i]), d) for i, d in dec.push_batch(rows)]
 
 
 def _worker_main(conn, cfg_kwargs: dict, ci_max_frac: float) -> None:

@@ -15,7 +15,7 @@ and the filter state is not updated with them.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfilt_zi
+from scipy.signal import butter, sosfilt, sosfilt_zi
 
 
 class Decimator:
@@ -69,3 +69,22 @@ class Decimator:
             self._bad = False
             return np.full(x.shape, np.nan)
         return y.copy()
+
+    def push_batch(self, rows: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """``push`` for each row of ``rows`` (n, channels); returns the ``(row index, 50 Hz
+        sample)`` pairs it emits. A finite batch on a started filter goes through one
+        vectorised ``sosfilt`` call (the same transposed direct form II sections, state and
+        emission phase as ``push``, ~10x cheaper than row by row); anything else row by row."""
+        rows = np.asarray(rows, dtype=float)
+        n = len(rows)
+        if self._z is not None and not self._bad and bool(np.all(np.isfinite(rows))):
+            y, self._z = sosfilt(self.sos, rows, axis=0, zi=self._z)
+            first = (-self._k) % self.factor
+            self._k += n
+            return [(i, y[i].copy()) for i in range(first, n, self.factor)]
+        out = []
+        for k in range(n):
+            d = self.push(rows[k])
+            if d is not None:
+                out.append((k, d))
+        return out
