@@ -14,6 +14,35 @@ setup(
             # operation for operation
             extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
             optional=True,
-        )
+        ),
+        # the HIL codec's MAVLink 2 framing (sitl/common/hil/codec.py keeps the Python reference)
+        Extension(
+            "sitl.common.hil._codec_c",
+            ["sitl/common/hil/_codec_c.c"],
+            extra_compile_args=["-O2", "-std=c99"],
+            optional=True,
+        ),
+        # the IMU's per-sample path (sitl/sensors/imu.py keeps the Python reference; same
+        # flags as the model: the samples are bit-identical to the reference's)
+        Extension(
+            "sitl.sensors._imu_c",
+            ["sitl/sensors/_imu_c.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
+            optional=True,
+        ),
+        # the navigation filter's kernels (autopilot/navigation/ekf.py stays the reference)
+        Extension(
+            "autopilot.navigation._ekf_c",
+            ["autopilot/navigation/_ekf_c.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
+            optional=True,
+        ),
+        # the LQR step (autopilot/control/controller.py stays the reference)
+        Extension(
+            "autopilot.control._control_c",
+            ["autopilot/control/_control_c.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
+            optional=True,
+        ),
     ]
 )

@@ -81,6 +81,10 @@ class FlightParams:
     # reconfigurable control (XC_RFC_*; autopilot/reconfig/)
     rfc_mode: float = 0.0  # 0 fixed gains, 1 LQR redesign, 2 NN-RFC
     rfc_threshold: float = 0.1  # relative model change that triggers a redesign
+    rfc_excite: float = 0.0  # XC_RFC_EXCITE: 0 off, 1 after a detected fault, 2 also periodically
+    rfc_exc_magnitude: float = 0.005  # XC_RFC_EXC_MAG (rad)
+    rfc_exc_period_s: float = 20.0  # XC_RFC_EXC_PER (s of steady hover)
+    rfc_rnorm: float = 1.0  # XC_RFC_RNORM: 0..1, exponent of the effectiveness normalisation of R
 
 
 class FlightCore:
@@ -129,6 +133,8 @@ class FlightCore:
         from autopilot.sysid import SystemIdMode
 
         self.sysid = SystemIdMode()  # the SYSTEMID mode (mode 25)
+        #: the reconfiguration's automatic excitation (autopilot/reconfig/excitation.py), or None
+        self.excitation = None
         #: take-off height (m above home) accepted during the rotor run-up, flown once spooled
         self.pending_takeoff_alt_m: float | None = None
 
@@ -465,6 +471,8 @@ class FlightCore:
         spool = self.spool
         if self.sysid.active:
             delta, spool = self.sysid.step(self, delta, spool)
+        elif self.excitation is not None and self.excitation.active:  # XC_RFC_EXCITE (reconfig/excitation.py)
+            delta = self.excitation.apply(self.t, delta)
         self.controls = self._to_hil(delta, spool)
         self._fill_status()
         return self.controls

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import gc
 import math
-import select
 import socket
+import struct
 import sys
 import time
 
@@ -68,6 +68,16 @@ DEFAULT_WEIGHTS = LqrWeights(
     q_integral=(0.3, 0.3, 1.0, 2.0),
     r_input=(3000.0, 3000.0, 1000.0, 500.0),
 )
+
+
+#: the HIL socket's receive timeout: with nothing from the SITL for this long the loop polls
+#: the GCS links and, after 1 s, says hello again (struct timeval: seconds, microseconds)
+_IDLE_TIMEVAL = struct.pack("ll", 0, 200000)
+
+
+#: a HIL_SENSOR this much older (s) than the last one is a new simulation, not a late datagram
+#: (HIL link faults delay by at most 1 s)
+SIM_RESTART_S = 2.0
 
 
 class NavView:
@@ -128,11 +138,18 @@ class AutopilotProcess:
         self.mission_store = None
         self._fence_built_from: tuple | None = None  # (fence items, origin) of the geometry
         self._reboot = False
+        #: crash recovery (autopilot/recovery.py): the in-flight record writer and, in a process
+        #: restarted in the air, the warm start in progress; None = off
+        self.recorder = None
+        self.warm = None
         self.vehicle = _VehicleProxy(self)
         self._reset_vehicle()
         self._gcs_busy = False
         self.gcs = gcs_factory(self) if gcs_factory is not None else None
         self.steps = 0
+        #: lockstep at full speed: poll this long (wall s) for the next sample before sleeping
+        #: in recv (0: always sleep; the benchmarks measure the loop without the spin)
+        self.spin_s = 0.0003
         #: fleet clock (autopilot.fleet_sync.FleetSync, --fleet-sync) and Zenoh side
         #: (autopilot.zenoh_side.ZenohSide); None = off, at no cost
         self.fleet = None
@@ -170,6 +187,7 @@ class AutopilotProcess:
         self._nav_status = None
         self._baro_alt_m: float | None = None
         self._announce_origin = False
+        self._home_lla: tuple | None = None  # (origin, home_ned, home lat/lon/alt) of status()
 
     def set_weights(self, weights: LqrWeights) -> None:
         """Redesign the controller with new LQR weights (in flight: the integrators stay)."""
@@ -223,22 +241,32 @@ class AutopilotProcess:
         """PREFLIGHT_REBOOT_SHUTDOWN: restart the flight software at the next sample."""
         self._reboot = True
 
-    def _answer_again(self, data: bytes) -> None:
+    def _answer_again(self, data: bytes) -> bool:
         """``data`` held a stale frame: when it is the HIL_SENSOR of the step last answered (the
-        SITL resent it), send that answer again (same bytes; the SITL keeps the first it gets)."""
+        SITL resent it), send that answer again (same bytes; the SITL keeps the first it gets).
+        A HIL_SENSOR more than SIM_RESTART_S older than our clock means a new simulation (the
+        SITL restarted at t = 0): the receiver forgets its times and True is returned (feed the
+        datagram again; handle_sensor then sees time go back and starts over)."""
         from sitl.linkfaults import frame_identity
 
         last = self._last_answer
         msg_id, t_usec = frame_identity(data)
+        if msg_id == 107 and t_usec is not None and self.last_t is not None and \
+                t_usec * 1e-6 < self.last_t - SIM_RESTART_S:
+            self.rx.reset()
+            return True
         if last is not None and msg_id == 107 and t_usec == last[0]:  # HIL_SENSOR
             try:
                 self.sock.sendto(last[1], self.sitl_addr)
             except OSError:
                 pass
+        return False
 
     # ------------------------------------------------------------------ per sample
     def handle_gps(self, fix: HilGpsFix) -> None:
         self.last_gps = fix
+        if self.warm is not None:
+            self.warm.on_gps(self, fix)
         if fix.fix_type < 3:
             return
         if self.origin is None:
@@ -285,6 +313,11 @@ class AutopilotProcess:
         fix = self.last_gps.fix_type if self.last_gps is not None else 0
         if self.fleet is not None:  # state stamped t_j out, wait for the release (FLEET_PROTOCOL §D)
             self._fleet_tick(s.time_usec, t)
+        if self.warm is not None:  # restarted in the air: trim controls while aligning in motion
+            held = self.warm.on_sensor(self, s, t)
+            if held is not None:
+                return held
+            nav = self.nav
         if not nav.initialised:  # not initialised yet: stay disarmed and safe
             return [0.0, 0.0, -1.0, 0.0, 0.0]
         controls = self.flight.update(t, dt, NavView(nav), self._nav_ok, fix)
@@ -307,79 +340,98 @@ class AutopilotProcess:
         gc.collect()
         gc.freeze()
         self.hello()
-        last_rx_wall = time.monotonic()
+        sock = self.sock
+        # one system call per datagram: a blocking recv that gives up after IDLE_S (the
+        # kernel's receive timeout) instead of select() + recv() + a recv() that says EAGAIN
+        sock.setblocking(True)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _IDLE_TIMEVAL)
+        recv = sock.recv
+        sendto = sock.sendto
+        addr = self.sitl_addr
+        peek_flags = socket.MSG_PEEK | socket.MSG_DONTWAIT
+        rx = self.rx
+        stats = rx.stats
+        enc = self.enc
+        monotonic = time.monotonic
+        last_rx_wall = monotonic()
         spin = False
-        while self.running:
-            if spin:
-                # samples are coming faster than real time (lockstep at full speed): poll a
-                # short while for the next one before sleeping (see sitl.process SPIN_S)
-                spin_end = time.perf_counter() + 0.0003
-                while time.perf_counter() < spin_end:
-                    try:
-                        data = self.sock.recv(65536, socket.MSG_PEEK)
-                    except (BlockingIOError, InterruptedError):
-                        continue
-                    except OSError:
-                        break
-                    if data:
-                        break
-            r, _, _ = select.select([self.sock], [], [], 0.2)
-            if not r:
-                if self.gcs is not None:
-                    self.gcs.poll(self.last_t or 0.0, self.status(), 0.0)
-                if time.monotonic() - last_rx_wall > 1.0:
-                    self.hello()  # the SITL learns (or re-learns) our address
-                    last_rx_wall = time.monotonic()
-                continue
-            while True:
+        try:
+            while self.running:
+                if spin and self.spin_s > 0.0:
+                    # samples are coming faster than real time (lockstep at full speed): poll a
+                    # short while for the next one before sleeping (see sitl.process SPIN_S)
+                    spin_end = time.perf_counter() + self.spin_s
+                    while time.perf_counter() < spin_end:
+                        try:
+                            if recv(1, peek_flags):
+                                break
+                        except (BlockingIOError, InterruptedError):
+                            continue
+                        except OSError:
+                            break
                 try:
-                    data, _ = self.sock.recvfrom(65536)
+                    data = recv(65536)
                 except (BlockingIOError, InterruptedError, OSError):
-                    break
-                now_wall = time.monotonic()
+                    # nothing for IDLE_S (or an ICMP error of a SITL not up yet)
+                    if self.gcs is not None:
+                        self.gcs.poll(self.last_t or 0.0, self.status(), 0.0)
+                    if monotonic() - last_rx_wall > 1.0:
+                        self.hello()  # the SITL learns (or re-learns) our address
+                        last_rx_wall = monotonic()
+                    spin = False
+                    continue
+                now_wall = monotonic()
                 spin = now_wall - last_rx_wall < 0.001
                 last_rx_wall = now_wall
-                stale0 = self.rx.stats.stale
-                msgs = self.rx.feed(data)
-                if self.rx.stats.stale != stale0:
-                    self._answer_again(data)
+                stale0 = stats.stale
+                msgs = rx.feed(data)
+                if stats.stale != stale0 and self._answer_again(data):
+                    msgs = rx.feed(data)  # the SITL restarted: its clock from now on
                 for m in msgs:
-                    if isinstance(m, HilGpsFix):
-                        self.handle_gps(m)
-                    elif isinstance(m, HilSensorSample):
+                    if isinstance(m, HilSensorSample):
                         controls = self.handle_sensor(m)
-                        answer = self.enc.hil_actuator_controls(m.time_usec, controls, self.flight.armed)
+                        answer = enc.hil_actuator_controls(m.time_usec, controls, self.flight.armed)
                         self._last_answer = (m.time_usec, answer)
                         try:
-                            self.sock.sendto(answer, self.sitl_addr)
+                            sendto(answer, addr)
                         except OSError:
                             pass
                         self.steps += 1
                         t = m.time_usec * 1e-6
                         if t >= self.next_gcs_t or self._gcs_busy:
-                            if t >= self.next_gcs_t:
-                                self.next_gcs_t = t + self.gcs_period_s
-                                self._update_fuel(t)
-                                self._check_failsafes(t)
-                                if self.zenoh is not None and t >= self._next_state_t:
-                                    self._publish_zenoh_state(m.time_usec)
-                                if self.estimation is not None:
-                                    self.estimation.publish(t, self.gcs,
-                                                            getattr(self.zenoh, "publish_json", None))
-                                if self._announce_origin and self.gcs is not None:
-                                    # (the status carries the origin once the filter has a solution)
-                                    origin_msg = self.gcs.telemetry.gps_global_origin(self.status(), t)
-                                    if origin_msg is not None:
-                                        self._announce_origin = False
-                                        self.gcs.broadcast(origin_msg)
-                            if self.gcs is not None:
-                                # a link that just talked is polled every step: transfers
-                                # (missions, parameters) are not held to the poll period
-                                self._gcs_busy = self.gcs.poll(t, self.status(), 0.0) > 0
+                            self._gcs_step(t, m.time_usec)
                         if until_s is not None and t >= until_s:
                             self.running = False
+                    elif isinstance(m, HilGpsFix):
+                        self.handle_gps(m)
                     elif isinstance(m, HilFuelFlow):  # 4 Hz, before its step's HIL_SENSOR
                         self.fuel.on_sensor(self.last_t or 0.0, m.consumed_ml, m.flow_ml_h)
+        finally:
+            sock.setblocking(False)
+
+    def _gcs_step(self, t: float, time_usec: int) -> None:
+        """Every ``gcs_period_s`` of sim time (and every step while a link is busy): fuel,
+        failsafes, Zenoh state, estimates, the origin announcement, the GCS server's poll."""
+        if t >= self.next_gcs_t:
+            self.next_gcs_t = t + self.gcs_period_s
+            self._update_fuel(t)
+            self._check_failsafes(t)
+            if self.recorder is not None:
+                self.recorder.update(t, self)
+            if self.zenoh is not None and t >= self._next_state_t:
+                self._publish_zenoh_state(time_usec)
+            if self.estimation is not None:
+                self.estimation.publish(t, self.gcs, getattr(self.zenoh, "publish_json", None))
+            if self._announce_origin and self.gcs is not None:
+                # (the status carries the origin once the filter has a solution)
+                origin_msg = self.gcs.telemetry.gps_global_origin(self.status(), t)
+                if origin_msg is not None:
+                    self._announce_origin = False
+                    self.gcs.broadcast(origin_msg)
+        if self.gcs is not None:
+            # a link that just talked is polled every step: transfers (missions, parameters)
+            # are not held to the poll period
+            self._gcs_busy = self.gcs.poll(t, self.status(), 0.0) > 0
 
     def _check_failsafes(self, t: float) -> None:
         fc = self.flight
@@ -444,25 +496,32 @@ class AutopilotProcess:
         """The flight core's VehicleStatus, completed with navigation and sensor data."""
         s = self.flight.status
         s.failsafe = bool(self.failsafes.active)
-        sol = self.nav.solution() if self.nav.initialised else None
+        nav = self.nav
         st = self._current_nav_status()
         s.nav_healthy = st.healthy
         s.nav_aligned = st.aligned
         s.nav_reasons = st.reasons
-        if sol is not None:
-            s.position_ned_m = sol.pos_ned_m
-            s.velocity_ned_m_s = sol.vel_ned_m_s
-            s.euler_rad = sol.euler_rad
-            s.rates_rad_s = sol.body_rate_rad_s
-            if self.origin is not None:
-                lat, lon, alt = self.origin.ned_to_lla(*sol.pos_ned_m)
+        if nav.initialised:
+            # the current-time solution (the same values as nav.solution(), without its
+            # standard deviations, which nothing here reads)
+            pos = nav.pos_ned_m
+            s.position_ned_m = pos
+            s.velocity_ned_m_s = nav.vel_ned_m_s
+            s.euler_rad = quaternion_to_euler(nav.q_wxyz)
+            s.rates_rad_s = nav.body_rate_rad_s
+            origin = self.origin
+            if origin is not None:
+                lat, lon, alt = origin.ned_to_lla(*pos)
                 s.lat_deg, s.lon_deg, s.alt_msl_m = lat, lon, alt
                 s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m = (
-                    self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m)
-                hn, he, hd = self.flight.home_ned
-                s.home_lat_deg, s.home_lon_deg, s.home_alt_m = self.origin.ned_to_lla(hn, he, hd)
+                    origin.lat_deg, origin.lon_deg, origin.alt_m)
+                home = self.flight.home_ned
+                cached = self._home_lla
+                if cached is None or cached[0] is not origin or cached[1] != home:
+                    cached = self._home_lla = (origin, home, origin.ned_to_lla(*home))
+                s.home_lat_deg, s.home_lon_deg, s.home_alt_m = cached[2]
                 s.home_set = True
-                s.alt_rel_m = hd - sol.pos_ned_m[2]
+                s.alt_rel_m = home[2] - pos[2]
         ls = self.last_sensor
         if ls is not None:
             s.accel_m_s2 = (ls.xacc_m_s2, ls.yacc_m_s2, ls.zacc_m_s2)

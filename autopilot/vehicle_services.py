@@ -41,6 +41,8 @@ FLIGHT_PARAM_MAP = {
     "XC_ID_ENABLE": ("id_enable", 1.0), "XC_ID_METHOD": ("id_method", 1.0),
     "XC_ID_WINDOW": ("id_window", 1.0),
     "XC_RFC_MODE": ("rfc_mode", 1.0), "XC_RFC_THRESH": ("rfc_threshold", 1.0),
+    "XC_RFC_EXCITE": ("rfc_excite", 1.0), "XC_RFC_EXC_MAG": ("rfc_exc_magnitude", 1.0),
+    "XC_RFC_EXC_PER": ("rfc_exc_period_s", 1.0), "XC_RFC_RNORM": ("rfc_rnorm", 1.0),
 }
 
 #: parameter -> LqrWeights entry: (field, indices) in q_state / q_integral / r_input

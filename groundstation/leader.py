@@ -9,6 +9,12 @@ VL is at its waypoint and every vehicle that is not lost is within F_min of its 
 (AMBIG-25); after ``hold_s`` more seconds the next step starts. After the last step the
 mission is done and the VL holds the last formation.
 
+A step with ``timeout_s`` that is not reached within that many seconds of its start is
+abandoned: it is reported not reached (``StepRecord.timed_out``, event ``step_timeout`` with
+the largest slot error at that tick) and the next step starts at once (after the last step the
+mission is done, as when it is reached). Without ``timeout_s`` a step waits for ever (the
+ground station's mission timeout ends the run).
+
 Decisions:
 
 * ``leader`` omitted: the VL stays where it is (step 1 of the source: "adopt the circle at
@@ -43,6 +49,7 @@ class Step:
     heading_rad: float | None = None  # formation heading (front direction); None: travel direction
     leader_speed_m_s: float | None = None  # None: the VL jumps
     hold_s: float = 0.0  # time to hold the reached step before the next one (s)
+    timeout_s: float | None = None  # abandon the step when not reached this long after its start (s)
     line: int = 0  # line of the [[step]] header in the mission file (0: unknown)
 
 
@@ -69,12 +76,13 @@ class StepRecord:
     reached: bool = False
     t_reached_s: float | None = None
     max_slot_error_at_reach_m: float | None = None
+    timed_out: bool = False  # abandoned after its timeout_s, not reached
 
     def as_dict(self) -> dict:
         """JSON-ready form."""
         return {"index": self.index, "formation": self.formation, "heading_deg": math.degrees(self.heading_rad),
                 "t_started_s": self.t_started_s, "reached": self.reached, "t_reached_s": self.t_reached_s,
-                "max_slot_error_at_reach_m": self.max_slot_error_at_reach_m}
+                "max_slot_error_at_reach_m": self.max_slot_error_at_reach_m, "timed_out": self.timed_out}
 
 
 class VirtualLeader:
@@ -151,13 +159,22 @@ class VirtualLeader:
             rec.reached, rec.t_reached_s, rec.max_slot_error_at_reach_m = True, t_s, max_slot_error_m
             events.append({"type": "step_reached", "t_s": t_s, "step": self.index, "formation": self.formation,
                            "max_slot_error_m": max_slot_error_m})
-        if self._t_reached is not None and t_s - self._t_reached >= self.step.hold_s - 1e-9:
-            if self.index + 1 < len(self.steps):
-                events += self._begin(self.index + 1, t_s)
-            else:
-                self.done = True
-                events.append({"type": "mission_done", "t_s": t_s, "step": self.index})
+        timeout = self.step.timeout_s
+        rec = self.records[-1]
+        if self._t_reached is None and timeout is not None and t_s - rec.t_started_s >= timeout - 1e-9:
+            rec.timed_out = True
+            events.append({"type": "step_timeout", "t_s": t_s, "step": self.index, "formation": self.formation,
+                           "timeout_s": timeout, "max_slot_error_m": max_slot_error_m})
+            events += self._next(t_s)
+        elif self._t_reached is not None and t_s - self._t_reached >= self.step.hold_s - 1e-9:
+            events += self._next(t_s)
         return events
+
+    def _next(self, t_s: float) -> list[dict]:
+        if self.index + 1 < len(self.steps):
+            return self._begin(self.index + 1, t_s)
+        self.done = True
+        return [{"type": "mission_done", "t_s": t_s, "step": self.index}]
 
     def _begin(self, index: int, t_s: float) -> list[dict]:
         self.index = index

@@ -52,6 +52,8 @@ Format (every table and key optional unless marked; the defaults are the source'
     heading_deg = 0.0             # direction the formation's front faces; omitted: direction of travel
     leader_speed = 3.0            # m/s; omitted: the leader jumps to the waypoint (the source)
     hold = 0.0                    # s to hold the reached step before the next one
+    timeout = 60.0                # s; not reached this long after its start: reported not reached
+                                  #    (step_timeout) and the next step starts; omitted: wait for ever
 
     [[obstacle]]                  # any number
     points = [[40.0, -30.0, 15.0], [40.0, 30.0, 15.0]]   # a polyline (north, east, UP), or
@@ -104,7 +106,7 @@ _PLANNER_KEYS = {"yaw": ("yaw", "str"), "tau_ff": ("tau_ff_s", "pos"), "v_ff_max
                  "v_max": ("v_max_m_s", "nonneg"), "leader_wait": ("leader_wait_m", "nonneg"),
                  "travel_yaw_min": ("travel_yaw_min_m_s", "nonneg")}
 _MISSION_KEYS = ("name", "description", "vehicles", "origin")
-_STEP_KEYS = ("formation", "leader", "heading_deg", "leader_speed", "hold")
+_STEP_KEYS = ("formation", "leader", "heading_deg", "leader_speed", "hold", "timeout")
 _OBSTACLE_KEYS = ("points", "polygon", "spacing", "name")
 _TABLES = ("mission", "field", "minima", "planner", "step", "obstacle")
 _MAX_VEHICLES = 1000
@@ -404,8 +406,10 @@ class _Checker:
             if "leader_speed" in s:
                 speed = self.number(s["leader_speed"], where + ("leader_speed",), pre + "leader_speed", "pos")
             hold = self.number(s["hold"], where + ("hold",), pre + "hold", "nonneg") if "hold" in s else 0.0
+            timeout = self.number(s["timeout"], where + ("timeout",), pre + "timeout", "pos") \
+                if "timeout" in s else None
             out.append(Step(formation=form, leader_ned_m=leader, heading_rad=heading, leader_speed_m_s=speed,
-                            hold_s=hold, line=self.lines.line(*where)))
+                            hold_s=hold, timeout_s=timeout, line=self.lines.line(*where)))
         return tuple(out)
 
     def obstacles(self, fp: FieldParams) -> tuple[Obstacle, ...]:

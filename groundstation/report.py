@@ -11,9 +11,13 @@ Files written to the report directory:
 * ``summary.json`` - ``min_separation_m`` (truth, all pairs, whole flight), ``min_separation_pair``,
   ``min_obstacle_distance_m`` (truth, to every sampled obstacle point; null without obstacles),
   ``steps`` (``index``, ``formation``, ``reached``, ``t_started_s``, ``t_reached_s``,
-  ``max_slot_error_m`` over the vehicles at the tick the step was reached), ``local_minima``
+  ``max_slot_error_m`` over the vehicles at the tick the step was reached, ``timed_out`` when the
+  step's ``timeout`` abandoned it), ``local_minima``
   (``detections``, ``escapes``, ``escape_timeouts``, the events),
-  ``vehicles_lost`` (sysid, sim time, reason), ``origin`` (lat, lon, alt of the fleet frame),
+  ``vehicles_lost`` (one entry per loss, in time order: ``sysid``, ``t_s`` sim time declared lost,
+  ``reason``, ``rejoined_t_s`` sim time it was taken back into the fleet clock or null, and
+  ``in_slot_t_s`` the first mission tick after that with its slot error <= f_min, or null),
+  ``origin`` (lat, lon, alt of the fleet frame),
   ``transport``, ``speedup``, ``wall_s``, ``sim_s``, ``result``, ``r_sav_m``, ``f_min_m``;
 * ``top_view.png`` - trajectories (truth), slots of each step, leader path, obstacle points;
 * ``separation.png`` - distance of every pair over time with the r_sav and 0.5 r_sav lines;
@@ -57,10 +61,11 @@ def truth_track_fleet(path: str, fleet_frame: LocalFrame) -> tuple[np.ndarray, n
 def resample(tracks: Mapping[int, tuple[np.ndarray, np.ndarray]], dt_s: float = 0.05
              ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     """All tracks on one time grid over the span they share (linear interpolation)."""
+    tracks = {s: tp for s, tp in tracks.items() if len(tp[0])}  # empty logs (a vehicle that never flew) add nothing
     if not tracks:
         return np.zeros(0), {}
-    t0 = max(float(t[0]) for t, _ in tracks.values() if len(t))
-    t1 = max(float(t[-1]) for t, _ in tracks.values() if len(t))
+    t0 = max(float(t[0]) for t, _ in tracks.values())
+    t1 = max(float(t[-1]) for t, _ in tracks.values())
     grid = np.arange(t0, t1 + 1e-9, dt_s)
     out = {}
     for s, (t, p) in tracks.items():
@@ -140,8 +145,35 @@ def planner_steps(planner_summary: dict, formations: list[str]) -> list[dict]:
         r = recs.get(k, {})
         out.append({"index": k, "formation": name, "reached": bool(r.get("reached", False)),
                     "t_started_s": r.get("t_started_s"), "t_reached_s": r.get("t_reached_s"),
-                    "max_slot_error_m": r.get("max_slot_error_at_reach_m")})
+                    "max_slot_error_m": r.get("max_slot_error_at_reach_m"),
+                    "timed_out": bool(r.get("timed_out", False))})
     return out
+
+
+def loss_episodes(record: Any, f_min_m: float) -> list[dict]:
+    """``vehicles_lost`` of the summary (module docstring) from the record's events."""
+    out: list[dict] = []
+    open_: dict[int, dict] = {}
+    for ev in record.events:
+        kind, sid = ev.get("type"), ev.get("sysid")
+        if kind == "vehicle_lost" and sid is not None:
+            open_[sid] = {"sysid": sid, "t_s": ev.get("t_s"), "reason": ev.get("reason", ""),
+                          "rejoined_t_s": None, "in_slot_t_s": None}
+            out.append(open_[sid])
+        elif kind == "vehicle_rejoined" and sid in open_:
+            open_.pop(sid)["rejoined_t_s"] = ev.get("t_s")
+    seen = {e["sysid"] for e in out}
+    out += [{"sysid": s, "t_s": t, "reason": "", "rejoined_t_s": None, "in_slot_t_s": None}
+            for s, t in sorted(record.lost.items()) if s not in seen]
+    for e in out:
+        if e["rejoined_t_s"] is None:
+            continue
+        for t, errs in zip(record.mission_t_s, record.slot_error_m):
+            err = errs.get(e["sysid"])
+            if t >= e["rejoined_t_s"] - 1e-9 and err is not None and err <= f_min_m:
+                e["in_slot_t_s"] = round(float(t), 3)
+                break
+    return sorted(out, key=lambda e: (e["t_s"] if e["t_s"] is not None else math.inf, e["sysid"]))
 
 
 def build_summary(record: Any, *, formations: list[str], tracks: Mapping[int, tuple[np.ndarray, np.ndarray]],
@@ -159,9 +191,7 @@ def build_summary(record: Any, *, formations: list[str], tracks: Mapping[int, tu
             if m < min_sep:
                 min_sep, pair = m, ab
     minima = [ev for ev in record.events if _is_minimum_event(ev)]
-    lost = [{"sysid": s, "t_s": t, "reason": next((e.get("reason") for e in record.events
-                                                   if e.get("type") == "vehicle_lost" and e.get("sysid") == s), "")}
-            for s, t in sorted(record.lost.items())]
+    lost = loss_episodes(record, f_min_m)
     sim_s = float(record.t_s[-1]) if record.t_s else 0.0
     return {
         "result": record.result,

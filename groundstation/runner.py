@@ -117,12 +117,29 @@ def finish_report(gs: GroundStation, mission: Any, truth_paths: Mapping[int, str
                             speedup=speedup, wall_s=wall_s, r_sav_m=fp.r_sav_m, f_min_m=fp.f_min_m,
                             planner_summary=gs.planner.summary() if gs.planner is not None else None)
     summary["truth_logs"] = {str(k): v for k, v in truth_paths.items()}
+    summary["autopilot_restarts"] = autopilot_restarts(truth_paths)
+    for sid, n in summary["autopilot_restarts"].items():
+        if n:
+            print(f"[fleet] vehicle {sid}: autopilot crashed and was restarted {n} time(s) "
+                  f"(autopilot-{int(sid) - 1}-restarts.log)", file=out)
     paths: list[str] = []
     if report_dir:
         title = f"{getattr(mission, 'name', '') or os.path.basename(getattr(mission, 'path', ''))}: " \
                 f"{len(gs.sysids)} vehicles over {transport}"
         paths = write_report(report_dir, gs.record, summary, tracks, mission.obstacle_points_ned_m, fp.f_max_m, title)
     return summary, paths
+
+
+def autopilot_restarts(truth_paths: Mapping[int, str | None]) -> dict[str, int]:
+    """Autopilot restarts per vehicle (system id -> count): the ``autopilot restarted`` lines
+    of xcell-vehicle's ``autopilot-N-restarts.log`` (N = system id - 1) next to each truth log."""
+    from autopilot.harness.launch import restart_events
+
+    out = {}
+    for sid, path in truth_paths.items():
+        events = restart_events(os.path.dirname(path), int(sid) - 1) if path else []
+        out[str(sid)] = sum("autopilot restarted" in e for e in events)
+    return out
 
 
 def wall_clock() -> float:

@@ -69,11 +69,13 @@ class VehicleSession:
         self.tick_ms = int(tick_ms)
         self.mav = new_mav(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
         self.origin: LocalFrame | None = None
+        self.origins_seen = 0  # GPS_GLOBAL_ORIGIN messages taken (a rejoin waits for a fresh one)
         self.home_lla: tuple[float, float, float] | None = None
         self.armed = False
         self.custom_mode: int | None = None
         self.heard = False
         self.stamp: TickStamp | None = None  # the newest tick-stamped state
+        self.stamps_seen = 0  # tick-stamped states received (re-sends included): "heard again" after a loss
         self.statustexts: list[tuple[float, str]] = []
         self.goal = "connect"
         self.takeoff_alt_m = 10.0
@@ -89,6 +91,7 @@ class VehicleSession:
         self._next_try_s: dict[int, float] = {}
         self._last_ack: dict[int, int] = {}
         self.takeoff_tries = 0
+        self._regain_guided = False  # set by rejoin(): switch an airborne vehicle back to GUIDED
 
     # -- inbound ---------------------------------------------------------------------------
     def handle(self, msg: Any) -> None:
@@ -99,6 +102,7 @@ class VehicleSession:
             ms = int(msg.time_boot_ms)
             if ms % self.tick_ms == 0:
                 tick = ms // self.tick_ms
+                self.stamps_seen += 1
                 if self.stamp is None or tick >= self.stamp.tick:
                     self.stamp = TickStamp(tick, ms * 1e-3, np.array([msg.x, msg.y, msg.z], float),
                                            np.array([msg.vx, msg.vy, msg.vz], float))
@@ -110,6 +114,7 @@ class VehicleSession:
         elif t == "GPS_GLOBAL_ORIGIN":
             try:
                 self.origin = LocalFrame(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+                self.origins_seen += 1
             except ValueError:
                 self.errors.append("GPS_GLOBAL_ORIGIN outside the flat-earth model")
         elif t == "HOME_POSITION":
@@ -176,22 +181,53 @@ class VehicleSession:
             return False
         return self._t_s >= self._next_try_s.get(cmd, -math.inf)
 
+    def heartbeat(self, t_s: float) -> list[Any]:
+        """The GCS HEARTBEAT when one is due (every 1 s of sim time), else nothing. Also sent to
+        a lost vehicle that is catching up, so its GCS failsafe sees a ground station."""
+        if t_s - self._last_hb_s >= 1.0 - 1e-9:
+            self._last_hb_s = t_s
+            return [self.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
+                                              MAV.MAV_STATE_ACTIVE)]
+        return []
+
+    def request_origin(self, t_s: float) -> list[Any]:
+        """MAV_CMD_GET_HOME_POSITION (answered with GPS_GLOBAL_ORIGIN and HOME_POSITION) when
+        one is due (every 1 s of sim time), else nothing."""
+        if t_s - self._last_origin_req_s >= 1.0 - 1e-9:
+            self._last_origin_req_s = t_s
+            return [self._command(MAV.MAV_CMD_GET_HOME_POSITION)]
+        return []
+
+    def rejoin(self, goal: str) -> None:
+        """Take the vehicle back after a loss with ``goal`` ("connect", "airborne", "landed"):
+        forget the commands left unanswered while it was gone (they go out again at once); a
+        vehicle that is no longer armed must take off again (goal airborne); one that is armed
+        but not in GUIDED (e.g. an autopilot restarted in another mode) is switched back."""
+        self.goal = goal
+        self._pending.clear()
+        self._next_try_s.clear()
+        if goal == "airborne":
+            if not self.armed:
+                self.airborne = False
+            elif self.airborne and not self.guided:
+                self._regain_guided = True
+        elif goal == "landed" and self.armed:
+            self.landed = False
+
     def tick(self, t_s: float) -> list[Any]:
         """The messages for this vehicle at the fleet tick at sim time ``t_s`` (before the
         setpoint and the release)."""
         self._t_s = t_s
-        out: list[Any] = []
-        if t_s - self._last_hb_s >= 1.0 - 1e-9:
-            self._last_hb_s = t_s
-            out.append(self.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 MAV.MAV_STATE_ACTIVE))
+        out: list[Any] = self.heartbeat(t_s)
         if self.origin is None:
-            if t_s - self._last_origin_req_s >= 1.0 - 1e-9:
-                self._last_origin_req_s = t_s
-                out.append(self._command(MAV.MAV_CMD_GET_HOME_POSITION))
-            return out
+            return out + self.request_origin(t_s)
         if self.goal == "airborne" and not self.airborne:
             out += self._airborne_step()
+        elif self.goal == "airborne" and self._regain_guided:
+            if self.guided:
+                self._regain_guided = False
+            elif self._due(MAV.MAV_CMD_DO_SET_MODE):
+                out.append(self._command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED_MODE))
         elif self.goal == "landed" and not self.landed:
             if not self.armed:
                 self.landed = True  # disarmed: on the ground (touchdown disarms)

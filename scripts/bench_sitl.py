@@ -18,16 +18,32 @@ Measures in one run:
   its own echo client in its own process, over ``--pacing-seconds`` of sim time: p50/p99/max
   from each SITL's final JSON summary (the SITL measures how late each step's frames leave
   against the real-time schedule);
-* the requirements ">= 20x real time for one lockstep instance" (the parked run) and
-  "lateness p99 < 2 ms with 4 instances" (the worst of the 4) as PASS/FAIL lines
-  (informational: exit code 0 either way unless ``--strict``).
+* **per-stage cost per step** (``stages``): the SITL's lockstep loop run in this process over
+  ``--stage-seconds`` of the flight profile with real sockets to a sink, each stage timed
+  (physics, sensors, HIL encode, socket send, truth log, socket receive, HIL decode; hot
+  caches, no wake-ups), and the garbage collections during the loop;
+* **SITL CPU per step in flight at --speedup 1** (``cpu``): one ``xcell-sitl --speedup 1``
+  flying the flight profile with the echo client; the SITL process's CPU time (the scheduler's
+  own account, /proc/<pid>/task/*/schedstat) and wake-ups (voluntary context switches) per
+  step from 4 s (airborne) to ``--cpu-seconds``, median of ``--cpu-repeats``; beside it the
+  **wake-up floor**, a do-nothing Python loop that paces and answers the same way (what one
+  block-and-wake per step costs on this machine now) -- the rest of the per-step figure beyond
+  the in-process stages is that floor plus the cold caches of a loaded machine;
+* ``--baseline-src DIR``: a source tree with an older ``sitl`` package (``git archive <rev> sitl
+  | tar -x -C DIR`` and, for its compiled model, ``cp sitl/model/_xcell_c*.so DIR/sitl/model/``):
+  its stage costs and CPU runs alternate with this tree's and the ratios are printed;
+* the requirements ">= 20x real time for one lockstep instance" (the parked run),
+  "lateness p99 < 2 ms with 4 instances" (the worst of the 4) and issue 12's goal line
+  "SITL us/step <= 40" (the CPU figure above) as PASS/FAIL lines (informational: exit code 0
+  either way unless ``--strict``).
 
 Instances start at ``--base-instance`` (default 70, away from a developer's 0..9 and the
 tests' 20..60); busy ports are skipped. Truth logs go to a temporary directory. Every process
 the benchmark starts is stopped before it exits.
 
 Usage: ``.venv/bin/python scripts/bench_sitl.py [--lockstep-seconds 20] [--repeats 3] [--pacing-seconds 15]
-[--instances 1,4,8] [--json] [--quick] [--strict]``.
+[--instances 1,4,8] [--cpu-seconds 14] [--cpu-repeats 3] [--stage-seconds 10] [--baseline-src DIR]
+[--sections lockstep,pacing,cpu,stages] [--json] [--quick] [--strict]``.
 """
 
 from __future__ import annotations
@@ -59,6 +75,8 @@ _HIL_SENSOR_ID = _mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 _HIL_SENSOR_EXTRA = bytes((_mavlink.MAVLink_hil_sensor_message.crc_extra,))
 REQ_PACING_P99_MS = 2.0
 REQ_PACING_INSTANCES = 4
+#: issue 12's goal: SITL CPU per 400 Hz step in flight at --speedup 1, us
+GOAL_SITL_US = 40.0
 STEP_US = 2500  # 400 Hz (ARCHITECTURE §3)
 SPOOL_S, CLIMB_S, CLIMB_EXTRA = 2.5, 1.0, 0.3
 
@@ -110,12 +128,18 @@ def sample_times(data: bytes) -> tuple[int | None]:
 
 
 def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=None, go=None,
-                timeout_s: float = 120.0) -> dict:
+                timeout_s: float = 120.0, marks: tuple[int, ...] = (), probe=None) -> dict:
     """Answer HIL_SENSOR k = 0 .. n_steps-1 with pre-encoded controls; returns the wall time
     between the first and the last sample and counts. It says HEARTBEAT every 10 ms until the
     first sample arrives. For process use: ``ready`` (queue) gets the instance once the frames
-    are encoded, then the client waits for ``go`` (event); ``result`` (queue) gets the result."""
+    are encoded, then the client waits for ``go`` (event); ``result`` (queue) gets the result.
+    ``marks``: steps at which the client calls ``probe()`` (the SITL's CPU time, s) before
+    answering (the SITL is blocked waiting meanwhile); the result's ``marks`` holds
+    (step, probe value) pairs."""
     from sitl.common.hil.codec import autopilot_encoder
+
+    mark_at = set(marks)
+    marked: list[tuple[int, float]] = []
 
     enc = autopilot_encoder(instance)
     stream = flight_controls(n_steps) if profile == "flight" else parked_controls(n_steps)
@@ -169,6 +193,9 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
                     k = t_us // STEP_US
                     if t_first is None:
                         t_first = clock()
+                    if k in mark_at:
+                        mark_at.discard(k)
+                        marked.append((k, probe()))
                     send(frames[k], addr)
                     answered += 1
                     last = k
@@ -182,7 +209,7 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
     finally:
         sock.close()
     out = {"instance": instance, "steps": answered, "wall_s": t_last - t_first,
-           "sim_s": (n_steps - 1) * STEP_US * 1e-6}
+           "sim_s": (n_steps - 1) * STEP_US * 1e-6, "marks": marked}
     if result is not None:
         result.put(out)
     return out
@@ -195,12 +222,30 @@ class Sitl:
 
     READY = "X-Cell SITL instance"
 
-    def __init__(self, instance: int, speedup: float, duration_s: float, log_dir: str) -> None:
+    def __init__(self, instance: int, speedup: float, duration_s: float, log_dir: str,
+                 extra: list[str] | None = None, src: str | None = None) -> None:
         self.instance = instance
-        argv = [*console_script("xcell-sitl", "sitl.cli.sitl"), "--instance", str(instance),
-                "--speedup", f"{speedup:g}", "--duration", f"{duration_s:.6f}", "--log-dir", log_dir]
-        self.child = DrainedChild(argv)
+        # src: run the sitl package of another source tree (a baseline), first on sys.path
+        cmd = console_script("xcell-sitl", "sitl.cli.sitl") if src is None else [sys.executable, "-m", "sitl.cli.sitl"]
+        argv = [*cmd, "--instance", str(instance),
+                "--speedup", f"{speedup:g}", "--duration", f"{duration_s:.6f}", "--log-dir", log_dir,
+                *(extra or ())]
+        env = None
+        if src is not None:
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, *filter(None, [os.environ.get("PYTHONPATH")])])}
+        # (python -m puts the working directory first on sys.path: run from the tree itself)
+        self.child = DrainedChild(argv, env=env, cwd=src)
         self.proc = self.child.proc
+
+    @classmethod
+    def floor(cls, instance: int, n_steps: int) -> Sitl:
+        """The wake-up floor: a do-nothing stand-in for the SITL (:data:`FLOOR_LOOP`) that paces
+        and answers like it but simulates nothing (pre-encoded HIL_SENSOR frames)."""
+        self = cls.__new__(cls)
+        self.instance = instance
+        self.child = DrainedChild([sys.executable, "-c", FLOOR_LOOP, str(instance), str(n_steps)])
+        self.proc = self.child.proc
+        return self
 
     def wait_ready(self, timeout_s: float = 30.0) -> None:
         if self.child.wait_stderr(self.READY, timeout_s) is None or self.proc.poll() is not None:
@@ -307,7 +352,316 @@ def pacing_run(n_instances: int, seconds: float, base: int, log_dir: str) -> dic
             "client_rtf_min": min(rtfs) if rtfs else math.nan}
 
 
+#: the wake-up floor's loop (argv: instance, steps): bind the HIL port, learn the client from its
+#: HEARTBEAT, then per step send the pre-encoded HIL_SENSOR k, sleep until step k + 1 is due and
+#: read the answer (select when it is not there yet) -- the SITL's paced lockstep, no simulation
+FLOOR_LOOP = """
+import json, select, socket, sys, time
+from sitl.common.hil.codec import sitl_encoder
+inst, n = int(sys.argv[1]), int(sys.argv[2])
+enc = sitl_encoder(inst)
+frames = [enc.hil_sensor(k * 2500, *([0.0] * 13)) for k in range(n)]
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", 4560 + inst))
+print(f"X-Cell SITL instance {inst} (wake-up floor)", file=sys.stderr, flush=True)
+_, peer = sock.recvfrom(65536)
+sock.setblocking(False)
+anchor = time.monotonic()
+late = []
+for k in range(n):
+    now = time.monotonic()
+    late.append(max(0.0, now - (anchor + k * 0.0025)))
+    sock.sendto(frames[k], peer)
+    due = anchor + (k + 1) * 0.0025
+    now = time.monotonic()
+    if now < due:
+        time.sleep(due - now)
+    while True:
+        try:
+            sock.recv(65536)
+            break
+        except BlockingIOError:
+            select.select([sock], [], [], 0.05)
+late.sort()
+print(json.dumps({"steps": n, "pacing": {"p50_ms": late[n // 2] * 1e3, "p99_ms": late[int(0.99 * n)] * 1e3}}))
+"""
+
+
+def process_cpu_s(pid: int) -> tuple[float, int]:
+    """(CPU time in s, voluntary context switches) of a process so far, all its threads: the
+    scheduler's own account (/proc/<pid>/task/*/schedstat, ns, finer than the 10 ms ticks of
+    /proc/<pid>/stat) and its wake-ups (each voluntary switch is one block-then-wake)."""
+    cpu_ns = switches = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+            cpu_ns += int(f.read().split()[0])
+        with open(f"/proc/{pid}/task/{tid}/status") as f:
+            for line in f:
+                if line.startswith("voluntary_ctxt_switches"):
+                    switches += int(line.split()[1])
+    return cpu_ns * 1e-9, switches
+
+
+def cpu_run(seconds: float, base: int, log_dir: str, src: str | None = None,
+            from_s: float = SPOOL_S + CLIMB_S + 0.5, floor: bool = False) -> dict:
+    """One instance at --speedup 1 flying the flight profile with the echo client in this
+    process: the SITL process's CPU time (the scheduler's account, all threads) and its
+    wake-ups (voluntary context switches) per step from sim time ``from_s`` (default: the
+    spool-up and the climb are done, in flight) to the end. At --speedup 1 the SITL never polls
+    (it blocks in select / sleeps), so no spin is counted. ``src``: run the sitl package of that
+    source tree instead (the baseline of a before/after comparison). ``floor``: the same for
+    the wake-up floor (:data:`FLOOR_LOOP`): what pacing and one wake-up per step cost a Python
+    process on this machine now, with nothing simulated."""
+    n = round(seconds * 1e6 / STEP_US)
+    k0 = round(from_s * 1e6 / STEP_US)
+    if n < k0 + 40:
+        raise ValueError(f"the CPU run must last > {(k0 + 40) * STEP_US * 1e-6:.2f} s of sim time")
+    (inst,) = free_instances(1, base)
+    if floor:
+        sitl = Sitl.floor(inst, n)
+    else:
+        sitl = Sitl(inst, 1.0, n * STEP_US * 1e-6, os.path.join(log_dir, "cpu-flight"), src=src)
+    pid = sitl.proc.pid
+    try:
+        sitl.wait_ready()
+        res = echo_client(inst, n, "flight", marks=(k0, n - 1), probe=lambda: process_cpu_s(pid))
+        summ = sitl.summary()
+    finally:
+        sitl.kill()
+    (s0, (c0, w0)), (s1, (c1, w1)) = res["marks"]
+    out = {"src": "wake-up floor" if floor else (src or "this tree"), "sim_s": res["sim_s"], "from_s": from_s,
+           "steps_measured": s1 - s0,
+           "cpu_s": c1 - c0, "cpu_us_per_step": (c1 - c0) / (s1 - s0) * 1e6,
+           "wakeups_per_step": (w1 - w0) / (s1 - s0), "pacing": summ["pacing"]}
+    if summ.get("truth_log"):
+        from sitl.truthlog import load_truth
+
+        _, rec = load_truth(summ["truth_log"])
+        t = rec["t_s"]
+        sel = (t >= s0 * STEP_US * 1e-6) & (t < s1 * STEP_US * 1e-6)
+        out["airborne_fraction_measured"] = float((rec["on_ground"][sel] == 0.0).mean()) if sel.any() else 0.0
+    return out
+
+
+#: the per-step stages of stage_costs(), in loop order
+STAGES = ("physics", "sensors", "HIL encode", "socket send", "truth log", "socket receive",
+          "HIL decode")
+
+
+def stage_costs(seconds: float, log_dir: str, truth_log_hz: float = 50.0) -> dict:
+    """The SITL's per-step work in this process, stage by stage, over the flight profile: the
+    loop of :meth:`sitl.process.SitlProcess.run` in lockstep, its stages timed one by one
+    (perf_counter around each, the timer's own cost subtracted), with real sockets to a sink
+    and from a source in this process (system-call cost without the wake-ups). Steps whose
+    total exceeds 5x the median (preempted on a loaded machine) are left out and counted.
+
+    physics: airframe.sense() without its sensor calls (wind, model derivative) + advance()
+    (command mapping, integration step, ground, fuel); sensors: the suite's IMU sample (mag,
+    baro, GPS truth record included) and GPS fixes; HIL encode: the step's frames; socket send:
+    their sendto(s); truth log: building the record and TruthLogWriter.write (every step, as the
+    loop does); socket receive: select + recvfrom until EAGAIN; HIL decode: HilReceiver.feed."""
+    import gc
+    import inspect
+    import select as _select
+
+    import sitl.process as sitl_process
+    from sitl.common.hil import codec
+    from sitl.common.hil.codec import autopilot_encoder
+    from sitl.process import SitlProcess
+    from sitl.world.airframe import SimulatedAirframe
+
+    n = round(seconds * 1e6 / STEP_US)
+    clock = time.perf_counter_ns
+    # the timer's own cost per interval (two calls, one counted)
+    t_cal = [clock() for _ in range(2001)]
+    timer_ns = min(b - a for a, b in zip(t_cal, t_cal[1:]))
+    af = SimulatedAirframe(seed=0)
+    os.makedirs(log_dir, exist_ok=True)
+    proc = SitlProcess(af, instance=0, speedup=0.0, port=0, control_port=0,
+                       truth_path=os.path.join(log_dir, "stages.truth"),
+                       truth_log_every=max(1, round(400 / truth_log_hz)), log=lambda _m: None)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setblocking(False)
+    src = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    src.bind(("127.0.0.1", 0))
+    proc.peer = sink.getsockname()
+    proc_addr = proc.sock.getsockname()
+    enc = autopilot_encoder(0)
+    ctl = [enc.hil_actuator_controls(k * STEP_US, c, armed) for k, (c, armed) in enumerate(flight_controls(n))]
+    sens_ns = [0]
+    sensors = af.sensors
+    imu_sample, gps_sample = sensors.imu_sample, sensors.gps_sample
+
+    def timed_imu(*a):
+        t = clock()
+        r = imu_sample(*a)
+        sens_ns[0] += clock() - t
+        return r
+
+    def timed_gps(*a):
+        t = clock()
+        r = gps_sample(*a)
+        sens_ns[0] += clock() - t
+        return r
+
+    sensors.imu_sample, sensors.gps_sample = timed_imu, timed_gps
+    dec_ns = [0]
+    rx = proc.rx
+    feed = rx.feed
+
+    def timed_feed(data):
+        t = clock()
+        r = feed(data)
+        dec_ns[0] += clock() - t
+        return r
+
+    rx.feed = timed_feed
+    # this tree's loop or an older one (a baseline tree): read the answer the way it does
+    lean = "until_answer" in inspect.signature(proc._drain).parameters
+    due = getattr(proc.truth, "due", None)
+    rows = []
+    sock = proc.sock
+    gc.collect()
+    gc.freeze()
+    gc0 = [g["collections"] for g in gc.get_stats()]
+    try:
+        for k in range(n):
+            sens_ns[0] = 0
+            t0 = clock()
+            imu, gps = af.sense()
+            t1 = clock()
+            frames = proc._frames(imu, gps)
+            t2 = clock()
+            proc._send(frames)
+            t3 = clock()
+            proc._after_step()
+            t4 = clock()
+            t_k, x_k = af.time_s, af.x
+            rx.expect(af.time_usec)
+            src.sendto(ctl[k], proc_addr)  # the autopilot's answer (not the SITL's cost)
+            dec_ns[0] = 0
+            t5 = clock()
+            if lean:
+                while rx.waiting:  # (the answer is in the socket: sent just above)
+                    proc._drain(until_answer=True)
+            else:
+                _select.select([sock, proc.ctl], [], [], 0.05)
+                proc._drain()
+            t6 = t7 = clock()
+            c = rx.last_controls
+            af.advance(c.controls, c.armed)
+            proc.steps += 1
+            t8 = clock()
+            if due is None or due():
+                proc._pending = (t_k, x_k, af.loads(), af.applied_cmd(), af.wind_ned, af.faults_mask(),
+                                 af.extras())
+            else:
+                proc._pending = sitl_process._NOT_LOGGED
+            t9 = clock()
+            while True:  # empty the sink (the autopilot's side)
+                try:
+                    sink.recv(65536)
+                except BlockingIOError:
+                    break
+            s = sens_ns[0] - (2 if gps is not None else 1) * timer_ns
+            d = dec_ns[0] - timer_ns
+            rows.append((t1 - t0 - s + t8 - t7, s, t2 - t1, t3 - t2, t4 - t3 + t9 - t8, t6 - t5 - d, d))
+        proc._after_step()
+        gc_runs = [g["collections"] - c for g, c in zip(gc.get_stats(), gc0)]
+    finally:
+        gc.unfreeze()
+        if proc.truth is not None:
+            proc.truth.close()
+        proc.close()
+        sink.close()
+        src.close()
+    n_timed = (1, 0, 1, 1, 2, 1, 0)  # timer intervals per stage (sensors, decode: subtracted above)
+    totals = sorted(sum(r) for r in rows)
+    limit = 5 * totals[len(totals) // 2]
+    kept = [r for r in rows if sum(r) <= limit]
+    per = {name: max(0.0, (sum(r[i] for r in kept) / len(kept) - n_timed[i] * timer_ns) * 1e-3)
+           for i, name in enumerate(STAGES)}
+    return {"steps": n, "steps_left_out": n - len(kept), "timer_ns": timer_ns,
+            "truth_log_hz": truth_log_hz, "us_per_step": per, "sum_us": sum(per.values()),
+            "gc_collections_per_generation": gc_runs,
+            "compiled": {"imu": bool(getattr(af.sensors.imu, "compiled", False)),
+                         "hil_codec": getattr(codec, "_codec_c", None) is not None,
+                         "model": af.stepper.backend == "c"}}
+
+
 # ----------------------------------------------------------------------------- report
+
+def stages_in_subprocess(seconds: float, log_dir: str, src: str | None) -> dict:
+    """:func:`stage_costs` of this tree or of the source tree ``src`` (a baseline), in a fresh
+    interpreter (a process imports one ``sitl`` package)."""
+    import subprocess
+
+    env = None
+    if src is not None:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--stages-json", f"{seconds:g}",
+                           "--log-dir", log_dir], capture_output=True, text=True, env=env, cwd=src,
+                          timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"stage costs ({src or 'this tree'}) failed:\n{proc.stderr}")
+    out = json.loads(proc.stdout)
+    out["src"] = src or "this tree"
+    return out
+
+
+def median_of(runs: list[dict], key: str) -> dict:
+    """The run with the median ``key``, with every run's value in ``<key>_runs``."""
+    ordered = sorted(runs, key=lambda r: r[key])
+    out = dict(ordered[(len(ordered) - 1) // 2])
+    out[f"{key}_runs"] = [r[key] for r in runs]
+    return out
+
+
+def print_cpu(rep: dict) -> None:
+    st = rep.get("stages")
+    if st:
+        cur = st["this"]
+        base = st.get("baseline")
+        print(f"per-stage cost per 400 Hz step, in-process (hot caches, no wake-ups; {cur['steps']} steps of the "
+              f"flight profile, truth log {cur['truth_log_hz']:g} Hz; compiled: "
+              + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in cur["compiled"].items()) + ")")
+        print("  stage             this tree us" + ("   baseline us   ratio" if base else ""))
+        for name in STAGES:
+            v = cur["us_per_step"][name]
+            line = f"  {name:<16} {v:13.2f}"
+            if base:
+                b = base["us_per_step"].get(name, math.nan)
+                line += f"  {b:12.2f}  {v / b if b else math.nan:6.2f}"
+            print(line)
+        line = f"  {'sum':<16} {cur['sum_us']:13.2f}"
+        if base:
+            line += f"  {base['sum_us']:12.2f}  {cur['sum_us'] / base['sum_us']:6.2f}"
+        print(line)
+        if base:
+            print(f"  (baseline: {base['src']})")
+        print()
+    c = rep.get("cpu")
+    if c:
+        cur = c["this"]
+        base = c.get("baseline")
+        print(f"SITL process CPU per step at --speedup 1 in flight (scheduler's account, from {cur['from_s']:g} s "
+              f"to {cur['sim_s']:.1f} s sim, echo client; median of {len(cur['cpu_us_per_step_runs'])} runs)")
+        for r in [cur] + ([base] if base else []) + [c["floor"]]:
+            each = ", ".join(f"{v:.1f}" for v in r["cpu_us_per_step_runs"])
+            air = 100 * r.get("airborne_fraction_measured", 0.0)
+            print(f"  {r['src']:<28} {r['cpu_us_per_step']:7.1f} us/step  ({each}); "
+                  f"wake-ups {r['wakeups_per_step']:.2f}/step; airborne {air:.0f} %; "
+                  f"lateness p50/p99 {r['pacing']['p50_ms']:.2f}/{r['pacing']['p99_ms']:.2f} ms")
+        if base:
+            print(f"  ratio this/baseline {cur['cpu_us_per_step'] / base['cpu_us_per_step']:.2f}")
+        fl = c["floor"]["cpu_us_per_step"]
+        print(f"  this tree above the wake-up floor: {cur['cpu_us_per_step'] - fl:.1f} us/step"
+              + (f" (baseline {base['cpu_us_per_step'] - fl:.1f})" if base else ""))
+        print(f"  rest of the step beyond the in-process stages (loop, pacing, wake-ups, cache misses under load): "
+              f"{cur['cpu_us_per_step'] - (st['this']['sum_us'] if st else 0.0):.1f} us" if st else "")
+        print()
+
 
 def print_text(rep: dict) -> None:
     m = rep["machine"]
@@ -321,7 +675,7 @@ def print_text(rep: dict) -> None:
           + ("; QUICK" if s["quick"] else ""))
     print()
     print("lockstep, one instance, actuator-echo client (pre-encoded controls)")
-    for r in rep["lockstep"].values():
+    for r in rep.get("lockstep", {}).values():
         extra = ""
         if "airborne_fraction" in r:
             extra = f"  airborne {100 * r['airborne_fraction']:.0f} %, max height {r['max_height_m']:.1f} m"
@@ -333,13 +687,17 @@ def print_text(rep: dict) -> None:
     print()
     print("pacing at --speedup 1 (lateness of each step's frames against the real-time schedule)")
     print("  inst  worst p99 ms  worst max ms  median p50 ms  reanchors  per instance p50/p99/max ms")
-    for r in rep["pacing"]:
+    for r in rep.get("pacing", []):
         per = "  ".join(f"{p['p50_ms']:.3f}/{p['p99_ms']:.3f}/{p['max_ms']:.2f}" for p in r["per_instance"])
         print(f"  {r['instances']:>4}  {r['worst_p99_ms']:12.3f}  {r['worst_max_ms']:12.2f}  "
               f"{r['median_p50_ms']:13.3f}  {r['reanchors']:9d}  {per}")
     print()
+    print_cpu(rep)
     for req in rep["requirements"]:
-        print(f"REQUIREMENT {req['text']}: {'PASS' if req['pass'] else 'FAIL'} ({req['measured']})")
+        if req["text"].startswith("SITL us/step"):  # the issue's goal line
+            print(f"{req['text'].split(' (')[0]}: {'PASS' if req['pass'] else 'FAIL'} ({req['measured']})")
+        else:
+            print(f"REQUIREMENT {req['text']}: {'PASS' if req['pass'] else 'FAIL'} ({req['measured']})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -353,9 +711,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny settings (smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     ap.add_argument("--strict", action="store_true", help="exit 1 if a requirement fails")
+    ap.add_argument("--cpu-seconds", type=float, default=14.0,
+                    help="sim seconds of the --speedup 1 flight whose SITL CPU per step is measured (from 4 s)")
+    ap.add_argument("--cpu-repeats", type=int, default=3, help="CPU runs per tree (median reported)")
+    ap.add_argument("--stage-seconds", type=float, default=10.0, help="sim seconds of the in-process stage timing")
+    ap.add_argument("--baseline-src", help="a source tree with an older sitl package (e.g. `git archive <rev> sitl "
+                    "| tar -x -C DIR`, plus its built .so files): its CPU runs and stages alternate with this "
+                    "tree's, ratios printed")
+    ap.add_argument("--sections", default="lockstep,pacing,cpu,stages",
+                    help="comma-separated subset of lockstep,pacing,cpu,stages")
+    ap.add_argument("--stages-json", type=float, help=argparse.SUPPRESS)  # internal: one stage run
+    ap.add_argument("--log-dir", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.stages_json is not None:
+        print(json.dumps(stage_costs(args.stages_json, args.log_dir or tempfile.mkdtemp(prefix="bench_sitl-"))))
+        return 0
+    sections = {v.strip() for v in args.sections.split(",") if v.strip()}
+    if sections - {"lockstep", "pacing", "cpu", "stages"}:
+        ap.error(f"unknown --sections {sorted(sections - {'lockstep', 'pacing', 'cpu', 'stages'})}")
+    cpu_from_s = SPOOL_S + CLIMB_S + 0.5
     if args.quick:
         args.lockstep_seconds, args.pacing_seconds, args.instances, args.repeats = 1.0, 1.0, "1,2", 1
+        # quick: CPU from 0.5 s (on the ground, spooling up: not the in-flight figure)
+        args.cpu_seconds, args.cpu_repeats, args.stage_seconds, cpu_from_s = 1.5, 1, 1.0, 0.5
+    if args.cpu_seconds < cpu_from_s + 0.2 or args.cpu_repeats < 1 or args.stage_seconds <= 0:
+        ap.error(f"--cpu-seconds must be > {cpu_from_s + 0.2:g}, --cpu-repeats >= 1, --stage-seconds > 0")
     counts = [int(v) for v in args.instances.split(",") if v.strip()]
     if not counts or min(counts) < 1 or args.lockstep_seconds <= 0 or args.pacing_seconds <= 0 \
             or args.repeats < 1:
@@ -366,20 +746,50 @@ def main(argv: list[str] | None = None) -> int:
            "settings": {"lockstep_seconds": args.lockstep_seconds, "flight_seconds": flight_s,
                         "pacing_seconds": args.pacing_seconds, "instances": counts,
                         "base_instance": args.base_instance, "quick": args.quick,
-                        "repeats": args.repeats}}
+                        "repeats": args.repeats, "sections": sorted(sections),
+                        "cpu_seconds": args.cpu_seconds, "cpu_from_s": cpu_from_s,
+                        "cpu_repeats": args.cpu_repeats, "stage_seconds": args.stage_seconds,
+                        "baseline_src": args.baseline_src}}
+    base_src = os.path.abspath(args.baseline_src) if args.baseline_src else None
     with tempfile.TemporaryDirectory(prefix="bench_sitl-") as logs:
-        rep["lockstep"] = {
-            "parked": median_run([lockstep_run("parked", args.lockstep_seconds, args.base_instance, logs)
-                                  for _ in range(args.repeats)]),
-            "flight": median_run([lockstep_run("flight", flight_s, args.base_instance, logs)
-                                  for _ in range(args.repeats)]),
-        }
-        rep["pacing"] = [pacing_run(n, args.pacing_seconds, args.base_instance, logs) for n in counts]
+        if "lockstep" in sections:
+            rep["lockstep"] = {
+                "parked": median_run([lockstep_run("parked", args.lockstep_seconds, args.base_instance, logs)
+                                      for _ in range(args.repeats)]),
+                "flight": median_run([lockstep_run("flight", flight_s, args.base_instance, logs)
+                                      for _ in range(args.repeats)]),
+            }
+        if "pacing" in sections:
+            rep["pacing"] = [pacing_run(n, args.pacing_seconds, args.base_instance, logs) for n in counts]
+        trees = [None] + ([base_src] if base_src else [])
+        if "stages" in sections:
+            got = [stages_in_subprocess(args.stage_seconds, os.path.join(logs, f"stages-{k}"), t)
+                   for k, t in enumerate(trees)]
+            rep["stages"] = {"this": got[0], **({"baseline": got[1]} if base_src else {})}
+        if "cpu" in sections:
+            runs: dict = {t: [] for t in trees}
+            runs["floor"] = []
+            for _ in range(args.cpu_repeats):  # alternate the trees: the machine's load drifts
+                for t in trees:
+                    runs[t].append(cpu_run(args.cpu_seconds, args.base_instance, logs, src=t, from_s=cpu_from_s))
+                runs["floor"].append(cpu_run(args.cpu_seconds, args.base_instance, logs, from_s=cpu_from_s,
+                                             floor=True))
+            rep["cpu"] = {"this": median_of(runs[None], "cpu_us_per_step"),
+                          "floor": median_of(runs["floor"], "cpu_us_per_step"),
+                          **({"baseline": median_of(runs[base_src], "cpu_us_per_step")} if base_src else {})}
     rep["machine"]["loadavg_end"] = _loadavg()
-    rtf = rep["lockstep"]["parked"]["rtf"]
-    reqs = [{"text": f"one lockstep instance >= {REQ_LOCKSTEP_RTF:g}x real time (parked)",
-             "pass": rtf >= REQ_LOCKSTEP_RTF, "measured": f"{rtf:.2f}x"}]
-    four = [r for r in rep["pacing"] if r["instances"] == REQ_PACING_INSTANCES]
+    reqs = []
+    if "lockstep" in sections:
+        rtf = rep["lockstep"]["parked"]["rtf"]
+        reqs.append({"text": f"one lockstep instance >= {REQ_LOCKSTEP_RTF:g}x real time (parked)",
+                     "pass": rtf >= REQ_LOCKSTEP_RTF, "measured": f"{rtf:.2f}x"})
+    if "cpu" in sections:
+        us = rep["cpu"]["this"]["cpu_us_per_step"]
+        reqs.append({"text": f"SITL us/step <= {GOAL_SITL_US:g} (CPU at --speedup 1 in flight)",
+                     "pass": us <= GOAL_SITL_US,
+                     "measured": f"{us:.1f} us/step, load average {rep['machine']['loadavg_end']}"
+                     + ("; QUICK: on the ground" if args.quick else "")})
+    four = [r for r in rep.get("pacing", []) if r["instances"] == REQ_PACING_INSTANCES]
     if four:
         p99 = four[0]["worst_p99_ms"]
         reqs.append({"text": f"pacing lateness p99 < {REQ_PACING_P99_MS:g} ms with {REQ_PACING_INSTANCES} instances",

@@ -24,6 +24,12 @@ Measures in one run:
   instance has no re-anchor beyond the initial one (the wait for the autopilot's first hello),
   resends within the start-up allowance, no "waiting for the autopilot" notice after sim time
   0, lateness p99 below the limit, and its flight profile completed;
+* **the autopilot's CPU per 400 Hz step by stage** (``--stages-seconds``, issue 12): the
+  autopilot runs in this process (``scripts/ap_inproc.py``) against a lockstep xcell-sitl,
+  XC_ID_ENABLE 0, no polling spin, in a hover; once plain (process CPU per step) and once with
+  a CPU timer on each stage (socket I/O, HIL decode/encode, EKF predict and updates, flight
+  core, controller, observer, reconfiguration, failsafes, vehicle status, MAVLink services);
+  and the CPU of each default telemetry message (build, pack, send) per second of sim time;
 * the requirements "one vehicle flies >= 5x real time at --speedup 0" and "N >= 4 vehicles
   at --speedup 1 without a lockstep stall and with lateness p99 < 2.5 ms on every instance"
   as PASS/FAIL lines (informational: exit code 0 either way unless ``--strict``);
@@ -71,6 +77,7 @@ import threading
 import time
 from pathlib import Path
 
+import ap_inproc
 from benchlib import loadavg as _loadavg
 from benchlib import machine_info
 
@@ -81,6 +88,29 @@ from autopilot.harness.link import VehicleLink
 from autopilot.harness.sitl_control import control_command
 
 REQ_FLIGHT_RTF = 5.0
+#: issue 12: one vehicle >= 30x in lockstep; autopilot <= 80 us CPU per 400 Hz step (ID off)
+REQ_FLIGHT_RTF_FAST = 30.0
+REQ_AUTOPILOT_US = 80.0
+#: in-process stage measurement: arm at the first healthy step (~3 s), rotor run-up 10 s, climb
+#: to 5 m: hovering from about 16 s of sim time
+STAGES_HOVER_FROM_S = 17.0
+#: the stages in the order printed, and what each holds
+STAGE_NAMES = (
+    ("socket_io", "socket I/O (recv per datagram, send of the answer)"),
+    ("hil_decode", "HIL decode (SensorReceiver.feed)"),
+    ("ekf_predict", "EKF predict (strapdown, covariance, output predictor)"),
+    ("ekf_updates", "EKF updates amortised (GPS, baro, mag, output correction)"),
+    ("nav_status", "filter status (20 Hz)"),
+    ("flight_core", "flight core: guidance and modes"),
+    ("controller", "controller (LQR step)"),
+    ("observer_id", "rotor-state observer (+ identification push when on)"),
+    ("reconfig", "reconfiguration manager (fault monitor)"),
+    ("failsafes_fuel", "failsafes and fuel (100 Hz)"),
+    ("vehicle_status", "vehicle status for the GCS (100 Hz)"),
+    ("mavlink_services", "MAVLink services and telemetry (100 Hz)"),
+    ("hil_encode", "HIL encode (HIL_ACTUATOR_CONTROLS)"),
+    ("loop_other", "sample handling (handle_sensor/gps body, nested timers)"),
+)
 REQ_FLEET_N = 4
 REQ_P99_MS = 2.5
 STEP_S = 0.0025  # the SITL's 400 Hz step (ARCHITECTURE §3)
@@ -885,6 +915,9 @@ def print_text(rep: dict, out) -> None:
         for why in r["reasons"]:
             w(f"        fail: {why}")
     w(f"    largest N passing: {fl['largest_ok']}")
+    if rep.get("stages"):
+        w()
+        print_stages(w, rep["stages"])
     pf = rep.get("profile")
     if pf:
         w()
@@ -905,6 +938,68 @@ def print_text(rep: dict, out) -> None:
     w(f"processes started {len(pr['started'])}, left running {pr['left_running']}")
     for req in rep["requirements"]:
         w(f"REQUIREMENT {req['text']}: {'PASS' if req['pass'] else 'FAIL'} ({req['measured']})")
+
+
+def autopilot_stages(s: argparse.Namespace) -> dict:
+    """The autopilot in this process (scripts/ap_inproc.py) against a lockstep xcell-sitl, in a
+    hover with XC_ID_ENABLE 0 and no polling spin (one blocking recv per datagram, as at
+    --speedup 1): once plain (the per-step process CPU) and once with a CPU timer on each stage
+    (the split; the timers add their own cost, reported). Also the CPU of each default telemetry
+    message."""
+    hover_from = 2.0 if s.quick else STAGES_HOVER_FROM_S
+    sim_s = hover_from + (2.0 if s.quick else s.stages_seconds)
+    out: dict = {"hover_from_s": hover_from, "sim_s": sim_s}
+    try:
+        out["plain"] = None  # --quick: the timed run only
+        if not s.quick:
+            (inst,) = free_instances(1, s.base_instance + 40)
+            out["plain"] = ap_inproc.fly(sim_s, s.seed, id_enable=0, speedup=0.0, measure_from_s=hover_from,
+                                         instance=inst)
+        (inst,) = free_instances(1, s.base_instance + 40)
+        out["staged"] = ap_inproc.fly(sim_s, s.seed, id_enable=0, speedup=0.0, measure_from_s=hover_from,
+                                      instance=inst, stages=True, telemetry=True)
+        out["ok"] = True
+    except Exception as exc:  # reported, the rest of the benchmark goes on
+        out["ok"] = False
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def print_stages(w, st: dict) -> None:
+    if not st.get("ok"):
+        w(f"(d) autopilot stages FAILED: {st.get('error')}")
+        return
+    plain, staged = st["plain"] or st["staged"], st["staged"]
+    w(f"(d) autopilot CPU per 400 Hz step by stage: the autopilot in this process, lockstep xcell-sitl, "
+      f"XC_ID_ENABLE 0, no polling spin; sim {st['hover_from_s']:g}..{st['sim_s']:g} s "
+      f"({staged['phase']}); process CPU, not wall")
+    w(f"    {'without timers' if st['plain'] else '(--quick: timed run only)'}: "
+      f"{plain['cpu_us_per_step']:.1f} us per step over {plain['steps']} steps "
+      f"({plain['rtf']:.2f}x real time for the pair); GC {plain['gc_collections_per_s']:.2f} "
+      f"collections/s, {plain['gc_us_per_step']:.2f} us per step")
+    w(f"    with a timer on each stage: {staged['cpu_us_per_step']:.1f} us per step "
+      f"(one timed call costs {staged['timer_overhead_us']:.2f} us, charged to the caller's stage)")
+    w("    stage                                                        us/step  calls/step")
+    us, calls = staged["stages_us"], staged["stage_calls_per_step"]
+    for key, text in STAGE_NAMES:
+        if key in us:
+            w(f"    {text:<60} {us[key]:7.1f}  {calls[key]:9.2f}")
+    w(f"    {'the loop itself (not in a stage; includes the script hook)':<60} "
+      f"{staged['unattributed_us']:7.1f}")
+    w(f"    {'sum of the stages':<60} {sum(us.values()):7.1f}")
+    tel = staged.get("telemetry")
+    if tel:
+        w(f"    default telemetry, CPU per message (build once, pack + UDP send per link) and per second "
+          f"on the {len(tel['streaming_links'])} streaming links {tel['streaming_links']}:")
+        w("      message                      Hz  build us  pack us  send us   us per s (first link, each more)")
+        for r in tel["rows"]:
+            if "build_us" not in r:
+                w(f"      {r['name']:<26} {r['rate_hz']:4.1f}  ({r['note']})")
+                continue
+            w(f"      {r['name']:<26} {r['rate_hz']:4.1f}  {r['build_us']:8.1f} {r['pack_us']:8.1f} "
+              f"{r['send_us']:8.1f}   {r['us_per_s_one_link']:7.1f}, {r['us_per_s_per_extra_link']:7.1f}")
+        w(f"      all default streams on all streaming links: {tel['us_per_s_all_links']:.0f} us per s "
+          f"= {tel['us_per_step_all_links']:.2f} us per step (send includes the receiver's recv)")
 
 
 def _exit_on_signal(signum, _frame) -> None:
@@ -929,6 +1024,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--wait-quiet", type=float, default=0.0,
                     help=f"before each measurement wait up to this many s for other processes to use "
                          f"< {BUSY_OTHERS_CORES:g} cores (0: do not wait)")
+    ap.add_argument("--stages-seconds", type=float, default=10.0,
+                    help="sim s of hover for the autopilot's per-stage CPU (in-process autopilot; 0: skip)")
     ap.add_argument("--skip-flight", action="store_true", help="only the fleet")
     ap.add_argument("--skip-fleet", action="store_true", help="only the single flight")
     ap.add_argument("--quick", action="store_true", help="tiny settings (smoke test)")
@@ -966,6 +1063,8 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 rep["flight"] = ({"instance": None, "ok": False, "skipped": True, "error": "skipped (--skip-flight)",
                                   "rtf": math.nan} if s.skip_flight else single_flight(s, root, registry))
+                if s.stages_seconds > 0:
+                    rep["stages"] = autopilot_stages(s)
                 runs = []
                 if not s.skip_fleet:
                     for n in counts:
@@ -1002,7 +1101,21 @@ def main(argv: list[str] | None = None) -> int:
              f"; N={r['vehicles']}: worst p99 {_f(r['worst_p99_ms'], '.3f')} ms, extra reanchors "
              f"{r['extra_reanchors']}, other processes {_f(r['cpu'].get('others_cores'), '.2f')} cores"
              for r in rep["fleet"]["runs"] if not r["ok"])},
+        {"text": f"issue 12: one vehicle flies the flight above >= {REQ_FLIGHT_RTF_FAST:g}x real time (lockstep)",
+         "pass": bool(f.get("ok")) and rtf >= REQ_FLIGHT_RTF_FAST,
+         "measured": f"{_f(rtf, '.2f')}x"},
     ]
+    st = rep.get("stages")
+    if st is not None:
+        ok = bool(st.get("ok"))
+        cpu = (st["plain"] or st["staged"])["cpu_us_per_step"] if ok else math.nan
+        obs = st["staged"]["stages_us"].get("observer_id", 0.0) if ok else math.nan
+        rep["requirements"].append(
+            {"text": f"issue 12: autopilot <= {REQ_AUTOPILOT_US:g} us CPU per 400 Hz step in a hover "
+                     "(XC_ID_ENABLE 0, no polling spin, everything the loop does)",
+             "pass": ok and cpu <= REQ_AUTOPILOT_US,
+             "measured": (f"{cpu:.1f} us; without the rotor-state observer ~{cpu - obs:.1f} us "
+                          f"(its timed share {obs:.1f} us); load average {_loadavg()}") if ok else st.get("error")})
     if s.json:
         print(json.dumps(_finite_or_none(rep)), file=out)
     else:

@@ -12,7 +12,17 @@ Per 400 Hz step in lockstep (default, ARCHITECTURE §3):
    frames again (a lost datagram does not hang the pair);
 4. the physics advances one step with those controls; the truth log gets a record;
 5. with ``speedup`` S > 0 the loop sleeps so that sim time runs at S x wall time; lateness
-   (how late a step's sensor frame leaves against its schedule) is recorded.
+   (how late a step's sensor frame leaves against its schedule) is recorded. The paced loop
+   sleeps right after sending step k's frames, until step k + 1 is due, and only then reads the
+   answer to step k (it waits in the socket meanwhile; select only when it is not there yet):
+   one wake-up per step instead of two, and the next frames leave after the physics step, the
+   sensors and the encoding (a few tens of microseconds of lateness). The order of everything
+   that touches the simulation is unchanged, so a fixed-seed run gives the same truth log.
+
+The collector stays out of the loop: everything built before the loop is frozen
+(``gc.collect(); gc.freeze()``), and a step allocates almost no objects that outlive it
+(``scripts/bench_sitl.py`` reports the collections during its stage run: a handful of
+young-generation passes in 4000 steps, none of the older generations).
 
 ``free_run``: the physics advances on wall time (``speedup``, 1 by default), using the newest
 controls received; after ``failsafe_s`` without controls it applies the documented fail-safe
@@ -21,7 +31,8 @@ controls received; after ``failsafe_s`` without controls it applies the document
 A text control socket on 127.0.0.1:4660+N takes one command per datagram and answers it:
 ``fault <kind> key=value ...`` (same syntax as the scenario's run-time faults), ``status``,
 ``flush`` (write the buffered truth-log records now, so a reader sees the log up to this
-step; answers ``ok flushed <time_usec>``), ``stop``.
+step; answers ``ok flushed <time_usec>``), ``pacing`` (the pacing lateness summary of the
+steps since the last ``pacing``: a measurement window), ``stop``.
 """
 
 from __future__ import annotations
@@ -51,6 +62,8 @@ FUEL_SENSOR_EVERY = round(250_000 / STEP_US)
 LOG_CAP_EVERY_STEPS = round(60_000_000 / STEP_US)
 #: at --speedup 0, how long to poll for the autopilot's answer before blocking (s)
 SPIN_S = 0.0003
+#: the pending record of a step the truth log does not keep (between two decimated records)
+_NOT_LOGGED = ()
 
 
 @dataclass
@@ -59,6 +72,12 @@ class PacingStats:
 
     lateness_s: list[float] = field(default_factory=list)
     reanchors: int = 0
+    window_start: int = 0  # index of the first sample of the current measurement window
+
+    def window(self) -> dict[str, float]:
+        """:meth:`summary` of the samples since the last call (control command ``pacing``)."""
+        start, self.window_start = self.window_start, len(self.lateness_s)
+        return PacingStats(self.lateness_s[start:self.window_start], self.reanchors).summary()
 
     def summary(self) -> dict[str, float]:
         if not self.lateness_s:
@@ -138,10 +157,19 @@ class SitlProcess:
 
     # --- I/O helpers ----------------------------------------------------------------------------
     def _send(self, frames: list[bytes]) -> None:
-        if self.peer is None:
+        peer = self.peer
+        if peer is None:
             return
         faults = self.link_faults
-        now = time.monotonic() if faults is not None else 0.0
+        if faults is None:  # a perfect link: straight to the socket
+            send = self.sock.sendto
+            for f in frames:
+                try:
+                    send(f, peer)
+                except OSError:
+                    pass  # peer gone; keep going, the next datagram from it sets the address again
+            return
+        now = time.monotonic()
         for f in frames:
             if faults is not None:
                 for delay in faults.fate(TO_AUTOPILOT, f).delays_s:
@@ -170,23 +198,31 @@ class SitlProcess:
 
     def _select_timeout(self) -> float:
         """How long the lockstep wait may block: 50 ms, less when a delayed datagram is due."""
+        if self.link_faults is None:
+            return 0.05
         due = [d for d in (self._out_line.next_due_s(), self._in_line.next_due_s()) if d is not None]
         if not due:
             return 0.05
         return max(0.0, min(0.05, min(due) - time.monotonic()))
 
-    def _drain(self) -> None:
-        """Read every pending datagram; learn the peer; keep the accepted controls."""
+    def _drain(self, until_answer: bool = False) -> None:
+        """Read every pending datagram; learn the peer; keep the accepted controls.
+        ``until_answer`` (lockstep): stop at the datagram that brings the awaited controls (what
+        is behind it is read at the next step: one receive call per step, not two)."""
         faults = self.link_faults
+        recv = self.sock.recvfrom
+        rx = self.rx
         while True:
             try:
-                data, addr = self.sock.recvfrom(65536)
+                data, addr = recv(65536)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
             if faults is None:
                 self._receive(data, addr)
+                if until_answer and not rx.waiting:
+                    break
                 continue
             now = time.monotonic()
             for delay in faults.fate(FROM_AUTOPILOT, data).delays_s:
@@ -223,6 +259,8 @@ class SitlProcess:
         try:
             if text == "status":
                 return json.dumps(self.status())
+            if text == "pacing":  # lateness since the last 'pacing' (a measurement window)
+                return json.dumps(self.pacing.window())
             if text == "stop":
                 self.running = False
                 return "ok stopping"
@@ -246,7 +284,10 @@ class SitlProcess:
                 "events": [(e.kind, e.t_s, e.vertical_speed_m_s) for e in af.ground.events[-10:]],
                 "fuel": self.fuel_status(),
                 "hil_link_faults": self.link_faults.counts if self.link_faults is not None else None,
-                "resends": self.resends}
+                "resends": self.resends,
+                # this process's CPU time so far (user + system, s): per-step cost = its
+                # difference between two status replies over the steps between them
+                "cpu_s": time.process_time()}
 
     def fuel_status(self) -> dict:
         """The tank (ml) and when it ran dry (``exhausted_t_s``, None while fuel is left)."""
@@ -286,9 +327,9 @@ class SitlProcess:
         gc.collect()
         gc.freeze()
         t_wall0 = time.monotonic()
+        cpu0 = time.process_time()
         anchor_wall = t_wall0
         anchor_sim = af.time_s
-        announced = False
         try:
             while self.running:
                 if self.duration_s is not None and af.time_s >= self.duration_s - 1e-9:
@@ -320,52 +361,39 @@ class SitlProcess:
                     ctl = self._free_run_controls()
                     af.advance(ctl[0], ctl[1])
                 else:
-                    self.rx.expect(af.time_usec)
-                    wait0 = time.monotonic()
-                    wait_t0 = time.perf_counter()
-                    last_send = wait0
-                    if self.speedup == 0:
+                    rx = self.rx
+                    rx.expect(af.time_usec)
+                    if self.speedup > 0:
+                        # paced: sleep until the next step is due *before* reading this step's
+                        # answer, which waits in the socket meanwhile -- one wake-up per step
+                        # (the sleep's) instead of two (the answer's, then the sleep's); the
+                        # next frames leave after the physics step, sensors and encoding
+                        due = anchor_wall + ((af.step_count + 1) * STEP_US / 1e6 - anchor_sim) / self.speedup
+                        now = time.monotonic()
+                        if now < due:
+                            time.sleep(due - now)
+                        self._drain(until_answer=True)
+                    elif rx.waiting:
                         # as fast as possible: poll for the answer a short while before
                         # sleeping in select -- a core that stays awake hands the lockstep
                         # turn back without the wake-up latency of an idle core
-                        spin_end = time.perf_counter() + SPIN_S
-                        while self.rx.waiting and time.perf_counter() < spin_end:
-                            self._drain()
-                    while self.running and self.rx.waiting:
-                        r, _, _ = select.select([self.sock, self.ctl], [], [], self._select_timeout())
-                        self._pump_delayed()
-                        if self.sock in r:
-                            had_peer = self.peer is not None
-                            self._drain()
-                            if not had_peer and self.peer is not None:
-                                self._send(frames)  # the autopilot just said hello
-                        if self.ctl in r:
-                            self._poll_control()
-                        if not self.rx.waiting:
-                            break
-                        now = time.monotonic()
-                        if not announced and now - wait0 > self.silence_notice_s:
-                            self.log(f"waiting for the autopilot: sim time held at "
-                                     f"{af.time_s:.4f} s (HIL on UDP {self.sock.getsockname()[1]})")
-                            announced = True
-                            self.wait_notices += 1
-                        if now - last_send > self.resend_s:
-                            self._send(frames)
-                            self.resends += 1
-                            last_send = now
-                    if not self.running:
-                        break
-                    if announced:
-                        self.log(f"autopilot answering, sim time runs from {af.time_s:.4f} s")
-                        announced = False
-                    if self.steps:  # the first wait is for the autopilot to start
-                        self.wait_s += time.perf_counter() - wait_t0
-                    c = self.rx.last_controls
+                        clock = time.perf_counter
+                        spin_end = clock() + SPIN_S
+                        while rx.waiting and clock() < spin_end:
+                            self._drain(until_answer=True)
+                    if rx.waiting and not self._await_controls(frames):
+                        break  # stopped while waiting
+                    c = rx.last_controls
                     af.advance(c.controls, c.armed)
                 self.steps += 1
-                # record k: state, loads and wind at t_k, controls over [t_k, t_k + h)
-                self._pending = (t_k, x_k, af.loads(), af.applied_cmd(), af.wind_ned, af.faults_mask(),
-                                 af.extras())
+                # record k: state, loads and wind at t_k, controls over [t_k, t_k + h); built
+                # only for the steps the truth log keeps (its decimation)
+                truth = self.truth
+                if truth is not None and truth.due():
+                    self._pending = (t_k, x_k, af.loads(), af.applied_cmd(), af.wind_ned, af.faults_mask(),
+                                     af.extras())
+                else:
+                    self._pending = _NOT_LOGGED
             self._after_step()
         finally:
             if self.truth is not None:
@@ -377,8 +405,51 @@ class SitlProcess:
                    "resends": self.resends, "crashed": af.ground.crashed,
                    "hil_link_faults": self.link_faults.counts if self.link_faults is not None else None,
                    "lockstep_wait_s": self.wait_s,
+                   "cpu_s": time.process_time() - cpu0,
                    "fuel": self.fuel_status()}
         return summary
+
+    def _await_controls(self, frames: list[bytes]) -> bool:
+        """Lockstep: block until the autopilot's controls for the expected step arrive, serving
+        the control socket, saying once that sim time is held (after ``silence_notice_s``) and
+        sending the step's frames again every ``resend_s``. False if stopped meanwhile."""
+        af = self.af
+        rx = self.rx
+        wait0 = last_send = time.monotonic()
+        wait_t0 = time.perf_counter()
+        announced = False
+        rlist = [self.sock, self.ctl]
+        while self.running and rx.waiting:
+            r, _, _ = select.select(rlist, [], [], self._select_timeout())
+            self._pump_delayed()
+            if self.sock in r:
+                had_peer = self.peer
+                self._drain(until_answer=True)
+                if self.peer is not None and self.peer != had_peer:
+                    # the autopilot just said hello (a restarted one comes from a new port):
+                    # this step's frames at once, sim time held until it answers
+                    self._send(frames)
+            if self.ctl in r:
+                self._poll_control()
+            if not rx.waiting:
+                break
+            now = time.monotonic()
+            if not announced and now - wait0 > self.silence_notice_s:
+                self.log(f"waiting for the autopilot: sim time held at "
+                         f"{af.time_s:.4f} s (HIL on UDP {self.sock.getsockname()[1]})")
+                announced = True
+                self.wait_notices += 1
+            if now - last_send > self.resend_s:
+                self._send(frames)
+                self.resends += 1
+                last_send = now
+        if not self.running:
+            return False
+        if announced:
+            self.log(f"autopilot answering, sim time runs from {af.time_s:.4f} s")
+        if self.steps:  # the first wait is for the autopilot to start
+            self.wait_s += time.perf_counter() - wait_t0
+        return True
 
     def _after_step(self) -> None:
         """Truth record and ground events of the step just taken (once per step)."""
@@ -388,7 +459,10 @@ class SitlProcess:
         self._pending = None
         af = self.af
         if self.truth is not None:
-            self.truth.write(*rec)
+            if rec is _NOT_LOGGED:
+                self.truth.skip()
+            else:
+                self.truth.write(*rec)
         if self.log_cap is not None and self.steps % LOG_CAP_EVERY_STEPS == 0:
             self.log_cap.check(af.time_s)
         events = af.ground.events

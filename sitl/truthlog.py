@@ -262,6 +262,18 @@ class TruthLogWriter:
             self.flush()
         return True
 
+    def due(self) -> bool:
+        """True when the next :meth:`write` call keeps its record (falls on the decimation):
+        a caller may build the record only then and call :meth:`skip` otherwise."""
+        return not self._calls % self._decimation
+
+    def skip(self) -> None:
+        """Count one :meth:`write` call whose record is not kept, without building it (only
+        while :meth:`due` is False; ValueError otherwise, as that record would be lost)."""
+        if not self._calls % self._decimation:
+            raise ValueError("skip() of a record the decimation keeps")
+        self._calls += 1
+
     def _shape_error(self, state, fm, inputs, wind, extras) -> str:
         got = (len(state), len(fm), len(inputs), len(wind), len(extras))
         want = (N_STATES, _N_FM, _N_INPUTS, 3, self._n_extra)

@@ -209,6 +209,25 @@ def run_sitl_cli_many():
     return run
 
 
+@pytest.fixture(scope="session")
+def head_on_runs(tmp_path_factory):
+    """The 2-vehicle head-on swap (``tests.fleet_run.HEAD_ON_MISSION``, UDP, seed 7) flown by two
+    fleets AT ONCE: lockstep (``--speedup 0``) and paced at real time (``--speedup 1``);
+    ``{0.0: (rc, output, summary, dir), 1.0: ...}``. One pair of runs serves the head-on test
+    (tests/test_fleet_scenarios.py) and the same-summary-at-any-speed-up test
+    (tests/test_fleet_behaviour.py); the paced run mostly waits, so beside the lockstep run it
+    costs little more than its own sim time of wall time."""
+    from tests.fleet_run import HEAD_ON_MISSION, run_fleets
+
+    root = tmp_path_factory.mktemp("head_on")
+    mission = root / "head_on.toml"
+    mission.write_text(HEAD_ON_MISSION)
+    dirs = {s: root / f"s{s:g}" for s in (0.0, 1.0)}
+    got = run_fleets({s: {"mission": mission, "tmp_path": d, "transport": "udp", "count": 2, "speedup": s,
+                          "seed": 7, "extra": ["--max-mission-s", "120"]} for s, d in dirs.items()})
+    return {s: (*got[s], dirs[s]) for s in dirs}
+
+
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", default=False,
                      help="also run the tests marked slow (soak runs, full scenario grids); "

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +33,50 @@ heading_deg = 0.0
 """
 
 
+#: 2 vehicles, line abreast along north turned by 180 deg: the slots swap the vehicles' homes, a
+#: symmetric head-on crossing (gs-fix; the source's field, k_sav = 0 / k_tan = 0, let two SITL
+#: X-Cells pass at 0.59-0.99 m truth)
+HEAD_ON_MISSION = """
+[mission]
+name = "head-on swap"
+vehicles = 2
+
+[[step]]
+formation = "line"
+leader = [0.0, 0.0, 8.0]
+heading_deg = 180.0
+"""
+
+
+#: vehicle parameters of every fleet the tests start. ``DISARM_DELAY`` 1 s instead of 10 s after
+#: touchdown: the ground station's land phase ends when every vehicle has disarmed, so the
+#: default made each fleet run sit 10 s of sim time on the ground doing nothing (the default
+#: auto-disarm itself is proven in tests/test_vehicle_command_progress.py). ``LAND_SPEED``
+#: 100 cm/s instead of 50 (in range, 30..200): the last 10 m of the landing take 10 s, not 20.
+#: What the fleet tests prove happens before the landing; they still land every vehicle.
+FLEET_TEST_PARAMS = {"DISARM_DELAY": 1, "LAND_SPEED": 100}
+
+
+def seed_vehicle_params(state_dir: Path, instances, values: dict | None = None) -> None:
+    """Write ``values`` (default :data:`FLEET_TEST_PARAMS`) as the stored parameters of each
+    instance under ``state_dir`` (the autopilot's ``--state-dir``; its own file format, through
+    :class:`autopilot.mavlink.params.ParamFile`), so the vehicles start with them."""
+    from autopilot.mavlink.params import ParamFile, standard_registry
+
+    registry = standard_registry()
+    for name, value in (FLEET_TEST_PARAMS if values is None else values).items():
+        registry.set(name, value)
+    first: Path | None = None
+    for inst in instances:
+        d = Path(state_dir) / f"instance-{int(inst)}"
+        d.mkdir(parents=True, exist_ok=True)
+        if first is None:  # the product writes the file once; the others are copies (no fsync each)
+            first = d / "params.json"
+            ParamFile(first).save(registry)
+        else:
+            shutil.copyfile(first, d / "params.json")
+
+
 def free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -39,10 +85,15 @@ def free_tcp_port() -> int:
 
 def fleet_argv(mission: str | Path, tmp_path: Path, transport: str, count: int = 3, speedup: float = 0.0,
                seed: int = 0, extra: list[str] | None = None) -> list[str]:
+    """The ``xcell-fleet`` command line; the vehicles' state directory (``tmp_path/state``) is
+    seeded with :data:`FLEET_TEST_PARAMS` for every instance number ``auto`` may pick."""
+    from autopilot.harness.launch import MAX_INSTANCE
+
+    seed_vehicle_params(tmp_path / "state", range(20, MAX_INSTANCE + 1))
     return [sys.executable, "-m", "groundstation.cli.fleet", "--count", str(count), "--mission", str(mission),
             "--transport", transport, "--speedup", f"{speedup:g}", "--seed", str(seed), "--base-instance", "auto",
             "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--log-dir", str(tmp_path / "logs"),
-            "--report", str(tmp_path / "report"), *(extra or [])]
+            "--state-dir", str(tmp_path / "state"), "--report", str(tmp_path / "report"), *(extra or [])]
 
 
 def run_fleet(mission: str | Path, tmp_path: Path, transport: str, count: int = 3, speedup: float = 0.0,
@@ -53,6 +104,15 @@ def run_fleet(mission: str | Path, tmp_path: Path, transport: str, count: int = 
     path = tmp_path / "report" / "summary.json"
     summary = json.loads(path.read_text()) if path.exists() else None
     return proc.returncode, proc.stdout + proc.stderr, summary
+
+
+def run_fleets(runs: dict, timeout_s: float = 1500.0) -> dict:
+    """Several :func:`run_fleet` at once (one thread each; every run has its own instances,
+    router port and directories): ``{key: run_fleet kwargs}`` -> ``{key: (exit code, output,
+    summary or None)}``. For runs that mostly wait (paced at ``--speedup 1``) beside a lockstep one."""
+    with ThreadPoolExecutor(len(runs)) as pool:
+        futures = {k: pool.submit(run_fleet, timeout_s=timeout_s, **kw) for k, kw in runs.items()}
+        return {k: f.result() for k, f in futures.items()}
 
 
 def vehicle_errors(tmp_path: Path) -> str:

@@ -63,3 +63,17 @@ def test_pacing_figures_come_from_every_instance(report):
 def test_requirement_verdict_follows_the_measured_rtf(report):
     (req,) = [r for r in report["requirements"] if "lockstep" in r["text"]]
     assert req["pass"] is (report["lockstep"]["parked"]["rtf"] >= 20.0)
+
+
+def test_cpu_per_step_and_stage_costs_are_reported(report):
+    cpu = report["cpu"]["this"]
+    assert _positive_finite(cpu["cpu_us_per_step"]) and cpu["steps_measured"] > 0
+    assert cpu["wakeups_per_step"] >= 0 and cpu["cpu_us_per_step_runs"] == [cpu["cpu_us_per_step"]]
+    st = report["stages"]["this"]
+    assert set(st["us_per_step"]) == {"physics", "sensors", "HIL encode", "socket send", "truth log",
+                                      "socket receive", "HIL decode"}
+    assert all(v >= 0 for v in st["us_per_step"].values())
+    assert st["sum_us"] == pytest.approx(sum(st["us_per_step"].values()))
+    assert st["steps"] == 400 and 0 <= st["steps_left_out"] < st["steps"]
+    (goal,) = [r for r in report["requirements"] if r["text"].startswith("SITL us/step <= 40")]
+    assert goal["pass"] is (cpu["cpu_us_per_step"] <= 40.0)

@@ -122,11 +122,33 @@ def test_fleet_figures_come_from_every_instance(report):
 
 
 def test_requirement_verdicts_follow_the_figures(report):
-    flight_req, fleet_req = report["requirements"]
+    flight_req, fleet_req, fast_req, autopilot_req = report["requirements"]
     f = report["flight"]
     assert flight_req["pass"] is (f["ok"] and f["rtf"] >= 5.0)
     assert fleet_req["pass"] is (report["fleet"]["largest_ok"] >= 4)
     assert fleet_req["pass"] is False  # quick runs at most 2 vehicles
+    assert fast_req["pass"] is (f["ok"] and f["rtf"] >= 30.0)
+    st = report["stages"]
+    assert autopilot_req["pass"] is (st["ok"] and st["staged"]["cpu_us_per_step"] <= 80.0)
+
+
+def test_autopilot_stages_add_up(report):
+    """The in-process autopilot's per-stage split: every stage ran, the stages and the loop's
+    own share add up to the measured CPU per step, and the telemetry table is complete."""
+    st = report["stages"]
+    assert st["ok"] is True, st.get("error")
+    staged = st["staged"]
+    assert staged["kernels"] == {"navigation": "c", "controller": "c"}
+    assert staged["steps"] > 500 and _positive_finite(staged["cpu_us_per_step"])
+    us, calls = staged["stages_us"], staged["stage_calls_per_step"]
+    for key in ("socket_io", "hil_decode", "ekf_predict", "ekf_updates", "flight_core", "mavlink_services",
+                "hil_encode"):
+        assert _positive_finite(us[key]) and calls[key] > 0, key
+    assert calls["ekf_predict"] == pytest.approx(1.0, abs=0.01)  # one IMU sample per step
+    assert sum(us.values()) + staged["unattributed_us"] == pytest.approx(staged["cpu_us_per_step"])
+    rows = staged["telemetry"]["rows"]
+    assert {r["name"] for r in rows} >= {"HEARTBEAT", "ATTITUDE", "GLOBAL_POSITION_INT"}
+    assert all(_positive_finite(r["us_per_s_one_link"]) for r in rows if "build_us" in r)
 
 
 def test_no_process_is_left_behind(report):

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from groundstation.report import comparable
-from tests.fleet_run import MISSIONS, ROOT, SHORT_MISSION, children_of, fleet_argv, run_fleet, vehicle_errors
+from tests.fleet_run import ROOT, SHORT_MISSION, children_of, fleet_argv, vehicle_errors
 
 
 def _vehicle_pids(fleet_pid: int) -> dict[int, int]:
@@ -29,12 +29,42 @@ def _vehicle_pids(fleet_pid: int) -> dict[int, int]:
     return out
 
 
+#: the kill test's mission: S-H1's field and first two steps (groundstation/missions/
+#: s_h1_line_to_triangle_moving.toml), shorter - line abreast at 8 m, then the line flies 15 m
+#: north at 3 m/s (S-H1: 15 m up, 30 m and then 45 m more as a triangle). What the test proves
+#: needs only a formation that stands and a step after the loss in which the leader moves away
+#: from the lost vehicle's last position; the lower, shorter flight saves ~40 s of sim time.
+LOSS_MISSION = """
+[mission]
+name = "line flying on after a loss"
+vehicles = 3
+
+[field]
+f_vl_max = 10.0
+k_sav = 2.0
+sav_speed = "closing"
+
+[[step]]
+formation = "line"
+leader = [0.0, 0.0, 8.0]
+heading_deg = 90.0
+
+[[step]]
+formation = "line"
+leader = [15.0, 0.0, 8.0]
+heading_deg = 90.0
+leader_speed = 3.0
+"""
+
+
 def test_vehicle_killed_mid_formation_is_reported_lost_and_the_others_finish(tmp_path):
-    """S-H1 over Zenoh; once the first formation stands, one vehicle (SITL and autopilot) is
-    killed with SIGKILL: its liveliness token goes, it is declared lost, the other two fly the
-    rest of the mission (the leader moves on, away from the lost vehicle's last position, which
-    is an obstacle for them) and land; the summary says who was lost and when."""
-    argv = fleet_argv(MISSIONS / "s_h1_line_to_triangle_moving.toml", tmp_path, "zenoh")
+    """3 vehicles over Zenoh (LOSS_MISSION); once the first formation stands, one vehicle (SITL
+    and autopilot) is killed with SIGKILL: its liveliness token goes, it is declared lost, the
+    other two fly the rest of the mission (the leader moves on, away from the lost vehicle's last
+    position, which is an obstacle for them) and land; the summary says who was lost and when."""
+    mission = tmp_path / "loss.toml"
+    mission.write_text(LOSS_MISSION)
+    argv = fleet_argv(mission, tmp_path, "zenoh")
     proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, bufsize=1)
     lines: list[str] = []
@@ -69,16 +99,15 @@ def test_vehicle_killed_mid_formation_is_reported_lost_and_the_others_finish(tmp
     assert rc == 0, out[-2000:]
 
 
-def test_same_summary_at_speedup_0_and_1(tmp_path):
-    """A fixed-seed fleet (2 vehicles, a short mission, UDP) gives the same summary - step
-    times, slot errors, truth separation, sim time - in lockstep as fast as possible and
-    paced at real time: the one fleet clock makes the run independent of the wall clock."""
-    mission = tmp_path / "short.toml"
-    mission.write_text(SHORT_MISSION)
+def test_same_summary_at_speedup_0_and_1(head_on_runs):
+    """A fixed-seed fleet (2 vehicles, the head-on swap, UDP, seed 7) gives the same summary -
+    step times, slot errors, truth separation, sim time - in lockstep as fast as possible and
+    paced at real time: the one fleet clock makes the run independent of the wall clock. The
+    two runs fly at the same time (``head_on_runs``, shared with the head-on test in
+    tests/test_fleet_scenarios.py), so each also runs beside a CPU-hungry neighbour."""
     results = {}
     for speedup in (0.0, 1.0):
-        d = tmp_path / f"s{speedup:g}"
-        rc, out, summary = run_fleet(mission, d, "udp", count=2, speedup=speedup, seed=7)
+        rc, out, summary, d = head_on_runs[speedup]
         assert rc == 0 and summary is not None, f"{out[-3000:]}\n{vehicle_errors(d)}"
         results[speedup] = summary
     a, b = (comparable(results[s]) for s in (0.0, 1.0))

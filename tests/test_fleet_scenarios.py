@@ -5,7 +5,10 @@ By default each behaviour runs once, the transports alternating so both are cove
 of the scenario x transport matrix is ``slow`` (``--runslow`` / XCELL_RUNSLOW=1), and so is S-H3
 (~110 s of wall time on a quiet 2-core machine; the default suite must stay well under 20 min;
 its kinematic counterpart is in tests/test_gs_planner.py). Lockstep (``--speedup 0``); each run
-~1-2 min of wall time on a quiet 2-core machine.
+~1-2 min of wall time on a quiet 2-core machine. The vehicles disarm 1 s after touchdown
+(``tests.fleet_run.FLEET_TEST_PARAMS``; the default 10 s is idle time on the ground). The
+head-on swap is the ``head_on_runs`` pair (tests/conftest.py), shared with the
+same-summary-at-any-speed-up test of tests/test_fleet_behaviour.py.
 """
 
 from __future__ import annotations
@@ -71,27 +74,14 @@ def test_wall_fires_the_minimum_detector_and_the_escape_gets_past(request, tmp_p
     assert summary["min_obstacle_distance_m"] >= 0.5 * summary["r_sav_m"], summary
 
 
-#: 2 vehicles, line abreast along north turned by 180 deg: the slots swap the vehicles' homes, a
-#: symmetric head-on crossing (gs-fix; the source's field, k_sav = 0 / k_tan = 0, let two SITL
-#: X-Cells pass at 0.59-0.99 m truth)
-HEAD_ON_MISSION = """
-[mission]
-name = "head-on swap"
-vehicles = 2
-
-[[step]]
-formation = "line"
-leader = [0.0, 0.0, 8.0]
-heading_deg = 180.0
-"""
-
-
-def test_head_on_swap_is_held_apart_by_the_default_field(tmp_path):
-    """Two real vehicles swapping places head-on with the default [field] (closing-speed radius
-    k_sav = 3 s, right-hand head-on term k_tan = 1): step reached, never closer than 0.5 r_sav (truth)."""
-    mission = tmp_path / "head_on.toml"
-    mission.write_text(HEAD_ON_MISSION)
-    rc, out, summary = run_fleet(mission, tmp_path, "udp", count=2, extra=["--max-mission-s", "120"])
-    assert summary is not None, f"no summary (exit {rc}):\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
-    assert_converged(summary, out)
-    assert rc == 0, out[-2000:]
+def test_head_on_swap_is_held_apart_by_the_default_field(head_on_runs):
+    """Two real vehicles swapping places head-on (``tests.fleet_run.HEAD_ON_MISSION``, UDP) with
+    the default [field] (closing-speed radius k_sav = 3 s, right-hand head-on term k_tan = 1):
+    step reached, never closer than 0.5 r_sav (truth) - in the lockstep run and in its twin paced
+    at real time (the ``head_on_runs`` pair, shared with the same-summary test)."""
+    for speedup in (0.0, 1.0):
+        rc, out, summary, d = head_on_runs[speedup]
+        assert summary is not None, f"no summary (exit {rc}):\n{out[-3000:]}\n{vehicle_errors(d)}"
+        assert summary["transport"] == "udp"
+        assert_converged(summary, out)
+        assert rc == 0, out[-2000:]

@@ -27,7 +27,7 @@ import pytest
 from groundstation.runner import home_positions_ned_m
 from sitl.common.geodesy import LocalFrame
 from sitl.world.airframe import DEFAULT_HOME
-from tests.fleet_run import ROOT, SHORT_MISSION
+from tests.fleet_run import ROOT, SHORT_MISSION, seed_vehicle_params
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -112,6 +112,7 @@ def test_formation_across_two_hosts_through_zenoh_routers(two_namespaces, tmp_pa
         frame = LocalFrame(*DEFAULT_HOME[:3])
         origin = f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]},{DEFAULT_HOME[2]}"
         homes = home_positions_ned_m(2, 11.0)
+        seed_vehicle_params(tmp_path / "state", (0, 1))  # DISARM_DELAY 1 s, as every fleet test
         for inst in (0, 1):
             lat, lon, alt = frame.ned_to_lla(*homes[inst])
             argv = [py, "-m", "autopilot.cli.vehicle", "--instance", str(inst), "--speedup", "0", "--seed", str(inst),

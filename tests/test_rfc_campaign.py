@@ -21,7 +21,7 @@ from sitl.scenario import parse_scenario
 def test_every_scenario_parses_with_its_fault_at_mid_hover():
     plan = FlightPlan()
     scs = scenarios()
-    assert len(scs) == 16 and len({s.name for s in scs}) == 16
+    assert len(scs) == 24 and len({s.name for s in scs}) == 24
     for sc in scs + [scaled("engine", 0.4), scaled("lon_loe", 0.75)]:
         parsed = parse_scenario(scenario_toml(sc, plan))
         assert len(parsed.faults) == len(sc.faults)

@@ -125,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if proc.gcs is not None:
         proc.gcs.links.log_cap = log_cap  # re-applied every minute of sim time, open tlogs kept
+        from autopilot.recovery import attach as attach_recovery
+
+        proc.log(attach_recovery(proc, proc.services.dir))  # in-flight record, warm start after a crash
     if zopts.enabled:
         from autopilot.zenoh_side import ZenohSide
 

@@ -122,11 +122,15 @@ class Flight:
             self.m.close()
 
 
-def fly_plan(fl: Flight, plan: FlightPlan, mode: int) -> dict:
-    """Fly one run; returns the sim times of its phases (s)."""
+def fly_plan(fl: Flight, plan: FlightPlan, mode: int, params: dict[str, float] | None = None) -> dict:
+    """Fly one run (``params``: extra parameters set before take-off); returns the sim times
+    of its phases (s)."""
     MAV = fl.MAV
     if not fl.set_param("XC_RFC_MODE", mode) or not fl.set_param("WPNAV_SPEED", plan.leg_speed_m_s * 100.0):
         raise RuntimeError("parameters not accepted")
+    for name, value in (params or {}).items():
+        if not fl.set_param(name, value):
+            raise RuntimeError(f"parameter {name} not accepted")
     fl.set_mode("GUIDED")
     if not fl.wait(lambda: fl.healthy and fl.pos is not None, 60.0):
         raise RuntimeError("navigation never healthy")
@@ -155,8 +159,10 @@ def fly_plan(fl: Flight, plan: FlightPlan, mode: int) -> dict:
     return {"t_takeoff_done_s": t_to, "t_land_start_s": t_land}
 
 
-def run_one(sc: Scenario, mode: int, plan: FlightPlan, out_dir: str, seed: int, wall_timeout_s: float) -> dict:
-    """One run on its own instance; the metrics, or an error."""
+def run_one(sc: Scenario, mode: int, plan: FlightPlan, out_dir: str, seed: int, wall_timeout_s: float,
+            params: dict[str, float] | None = None) -> dict:
+    """One run on its own instance (``params``: extra vehicle parameters); the metrics, or an
+    error."""
     from autopilot.harness.launch import VehicleConfig, VehicleProcess, free_instances
     from sitl.truthlog import load_truth
 
@@ -174,8 +180,9 @@ def run_one(sc: Scenario, mode: int, plan: FlightPlan, out_dir: str, seed: int, 
     res: dict = {"scenario": sc.name, "mode": mode}
     try:
         fl = Flight(v.tcp_port, wall_timeout_s)
-        phases = fly_plan(fl, plan, mode)
+        phases = fly_plan(fl, plan, mode, params)
         res.update(phases)
+        res["params"] = dict(params or {})
     except (RuntimeError, TimeoutError, OSError) as exc:
         res["error"] = str(exc)
         phases = None
@@ -185,6 +192,7 @@ def run_one(sc: Scenario, mode: int, plan: FlightPlan, out_dir: str, seed: int, 
             fl.close()
         v.stop()
     res["statustexts"] = [(round(t, 2), x) for t, x in texts if x.startswith("RFC")]
+    res["excitations"] = sum(x.startswith("RFC: excite ") for _, x in texts)
     det = next((t for t, x in texts if x.startswith("RFC: fault detected") and t >= plan.t_fault_s), None)
     res["swaps"] = sum("swapped in" in x for _, x in texts)
     res["rejections"] = sum("rejected" in x for _, x in texts if x.startswith("RFC"))
@@ -247,6 +255,7 @@ def rerun_from_logs(out_dir: str, plan: FlightPlan) -> list[dict]:
         res["statustexts"] = [(round(t, 2), x) for t, x in texts if x.startswith("RFC")]
         res["swaps"] = sum("swapped in" in x for _, x in texts)
         res["rejections"] = sum("rejected" in x for _, x in texts if x.startswith("RFC"))
+        res["excitations"] = sum(x.startswith("RFC: excite ") for _, x in texts)
         if t_to is None or t_land is None:
             res["error"] = "flight incomplete"
             t_to = t_to or plan.t_fault_s
@@ -319,13 +328,22 @@ def plot_scenario(name: str, runs: list[dict], plan: FlightPlan, out_png: str) -
         err = distance_to_path(pos, path_segments(pos[min(i0, len(pos) - 1)], plan))
         sel = t >= r.get("t_takeoff_done_s", 0.0)
         label = f"mode {r['mode']} ({'fixed' if r['mode'] == 0 else 'reconfigurable'})"
-        axes[0].plot(t[sel], err[sel], label=label)
+        line = axes[0].plot(t[sel], err[sel], label=label)[0]
+        texts = r.get("statustexts") or []
+        for ts, x in texts:  # redesigns swapped in: dashed verticals in the run's colour
+            if "swapped in" in x and "redesign" in x:
+                axes[0].axvline(ts, color=line.get_color(), lw=0.7, ls="--")
         est = _read_estimates(r.get("estimates_csv"))
         for j, k in enumerate(KEY_ESTIMATES):
             ax = axes[1 + j // 2]
             if est[k] and ref.get(k):
                 tt, vv = zip(*est[k])
                 ax.plot(tt, np.array(vv) / ref[k], ls="-" if r["mode"] == 0 else "--", label=f"{k} m{r['mode']}")
+            # the excitation's instrumental-variable estimates ("RFC: A_lon 0.20x +-0.01 ok")
+            iv = [(ts, float(x.split()[2][:-1])) for ts, x in texts
+                  if x.startswith(f"RFC: {k} ") and x.split()[2].endswith("x")]
+            if iv:
+                ax.plot(*zip(*iv), "o", ms=5, label=f"{k} IV m{r['mode']}")
     axes[0].axvline(plan.t_fault_s, color="k", lw=0.8)
     axes[0].axhline(plan.tube_m, color="r", lw=0.8, ls=":")
     axes[0].set_ylabel("position error (m)")
@@ -344,13 +362,27 @@ def plot_scenario(name: str, runs: list[dict], plan: FlightPlan, out_png: str) -
 
 def markdown_table(results: list[dict]) -> str:
     cols = ("survived", "max_pos_error_m", "rms_pos_error_m", "rms_att_error_deg", "t_recover_s", "t_detect_s",
-            "swaps", "rejections")
+            "swaps", "rejections", "excitations")
     lines = ["| scenario | mode | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
     for r in results:
         vals = [("error: " + r["error"][:40]) if c == "survived" and "error" in r else r.get(c) for c in cols]
         cells = " | ".join("" if v is None else str(v) for v in vals)
         lines.append(f"| {r['scenario']} | {r['mode']} | {cells} |")
     return "\n".join(lines)
+
+
+def parse_sets(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings -> {NAME: float}; ValueError on a malformed one."""
+    out = {}
+    for it in items:
+        name, sep, val = it.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--set takes NAME=VALUE, not {it!r}")
+        try:
+            out[name.strip().upper()] = float(val)
+        except ValueError:
+            raise ValueError(f"--set {it!r}: the value is not a number") from None
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -366,6 +398,11 @@ def main(argv: list[str] | None = None) -> int:
                     "(lon_loe, lat_loe, lon_bias, engine, tail)")
     ap.add_argument("--search-steps", type=int, default=4)
     ap.add_argument("--wall-timeout", type=float, default=900.0, help="wall seconds per run")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a vehicle parameter for every run (repeatable)")
+    ap.add_argument("--set-rfc", action="append", default=[], metavar="NAME=VALUE",
+                    help="a vehicle parameter for the reconfigurable-mode runs only (repeatable), "
+                    "e.g. XC_RFC_EXCITE=2 XC_RFC_EXC_PER=10")
     ap.add_argument("--from-runs", action="store_true",
                     help="fly nothing: recompute the outputs from the runs already in --out")
     args = ap.parse_args(argv)
@@ -390,9 +427,16 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print("xcell-faults: --modes takes integers", file=sys.stderr)
         return 2
+    try:
+        common = parse_sets(args.set)
+        rfc = {**common, **parse_sets(args.set_rfc)}
+    except ValueError as exc:
+        print(f"xcell-faults: {exc}", file=sys.stderr)
+        return 2
     jobs = [(s, m) for s in scs for m in modes]
     with ThreadPoolExecutor(max_workers=args.jobs) as ex:
-        results = list(ex.map(lambda j: run_one(j[0], j[1], plan, args.out, args.seed, args.wall_timeout), jobs))
+        results = list(ex.map(lambda j: run_one(j[0], j[1], plan, args.out, args.seed, args.wall_timeout,
+                                                rfc if j[1] != 0 else common), jobs))
     search = []
     if args.search:
         try:

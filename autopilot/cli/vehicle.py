@@ -6,10 +6,23 @@
                   [--zenoh-connect EP ...] [--zenoh-listen EP ...] [--zenoh-mode M]
                   [--fleet-sync HZ] [--fleet-timeout S] [--fleet-origin LAT,LON,ALT]
                   [--log-max-mb MB] [--log-max-files N] [--truth-log-hz HZ | --truth-log-full]
+                  [--autopilot-restarts N] [--restart-backoff S]
 
 Starts ``xcell-sitl`` and ``xcell-autopilot`` for instance N, forwards the scenario, seed and
 speed-up to the SITL, and stops both on Ctrl-C, SIGTERM or when either exits, leaving no
 process behind. Exit status: that of the first child to fail, else 0.
+
+Crash recovery: an autopilot that dies (killed by a signal other than SIGTERM/SIGINT, or an
+exit status other than 0 and 2) is started again, at most ``--autopilot-restarts`` times
+(default 3; 0: never) with a back-off of ``--restart-backoff`` s (default 0.5) doubled at every
+restart up to 8 s, back to the start value after 60 s of wall time without a crash. A
+deliberate stop is not a crash: exit 0 (SIGTERM, SIGINT, the GCS), exit 2 (bad options: a
+restart would fail the same way), or SIGTERM/SIGINT before its handler was installed; then
+``xcell-vehicle`` stops as before. Each crash, restart and the final give-up is printed on
+stderr (``[vehicle N] ...``) and appended to ``LOG_DIR/autopilot-N-restarts.log`` (one line
+each: UTC time, event). The restarted autopilot finds its parameters, missions and signing key
+in the state dir, and, in the air, the in-flight record (autopilot/recovery.py): it resumes
+armed in LOITER. In lockstep the SITL holds sim time until the new autopilot answers.
 
 ``--autopilot-arg=ARG`` / ``--sitl-arg=ARG`` (repeatable; write them with ``=`` when ARG starts
 with ``-``) pass ARG on to xcell-autopilot / xcell-sitl unchanged, in order. The Zenoh and
@@ -21,6 +34,7 @@ truth-log rate (default 50 Hz, ``--truth-log-full`` every physics step) to the S
 from __future__ import annotations
 
 import argparse
+import datetime
 import os
 import signal
 import subprocess
@@ -51,7 +65,54 @@ def build_parser() -> argparse.ArgumentParser:
     add_cap_arguments(ap)
     ap.add_argument("--truth-log-hz", type=float, help="SITL truth log rate, Hz (default 50)")
     ap.add_argument("--truth-log-full", action="store_true", help="SITL truth log at every physics step")
+    ap.add_argument("--autopilot-restarts", type=int, default=3, metavar="N",
+                    help="restart an autopilot that crashes at most N times (default 3; 0: never)")
+    ap.add_argument("--restart-backoff", type=float, default=0.5, metavar="S",
+                    help="wall seconds before the first restart, doubled at each one up to 8 s (default 0.5)")
     return ap
+
+
+#: the back-off never exceeds this (s), and returns to its start after this long without a crash
+BACKOFF_MAX_S = 8.0
+BACKOFF_RESET_S = 60.0
+
+
+def is_crash(returncode: int) -> bool:
+    """True when an autopilot exit status means it died (restart it); False for a deliberate
+    stop: 0, 2 (bad options), or killed by SIGTERM / SIGINT."""
+    return returncode not in (0, 2, -signal.SIGTERM, -signal.SIGINT)
+
+
+def describe_exit(returncode: int) -> str:
+    if returncode < 0:
+        try:
+            return f"killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"killed by signal {-returncode}"
+    return f"exit status {returncode}"
+
+
+def backoff_s(base_s: float, restart_index: int) -> float:
+    """Wait before restart number ``restart_index`` (0-based): base * 2^k, at most 8 s."""
+    return min(BACKOFF_MAX_S, base_s * (2.0 ** restart_index))
+
+
+class RestartLog:
+    """The supervisor's report: stderr and ``LOG_DIR/autopilot-N-restarts.log``."""
+
+    def __init__(self, log_dir: str, instance: int) -> None:
+        self.instance = instance
+        self.path = os.path.join(log_dir, f"autopilot-{instance}-restarts.log")
+
+    def event(self, text: str) -> None:
+        print(f"[vehicle {self.instance}] {text}", file=sys.stderr, flush=True)
+        stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
+        try:
+            os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write(f"{stamp} {text}\n")
+        except OSError:
+            pass
 
 
 def fleet_passthrough(args) -> list[str]:
@@ -104,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     check_cap_arguments(parser, args)
+    if args.autopilot_restarts < 0:
+        parser.error("--autopilot-restarts must be >= 0")
+    if not (args.restart_backoff >= 0 and args.restart_backoff < 3600):
+        parser.error("--restart-backoff must be 0..3600 s")
     sitl_cmd, ap_cmd = child_commands(args)
     stop = {"now": False}
 
@@ -115,13 +180,44 @@ def main(argv: list[str] | None = None) -> int:
     children = [subprocess.Popen(sitl_cmd), None]
     time.sleep(0.3)
     children[1] = subprocess.Popen(ap_cmd)
+    report = RestartLog(args.log_dir, args.instance)
+    restarts = 0
+    backoff_index = 0
+    ap_started = time.monotonic()
     rc = 0
     try:
         while not stop["now"]:
-            codes = [c.poll() for c in children]
-            if any(code is not None for code in codes):
-                rc = next(code for code in codes if code is not None)
+            sitl_rc = children[0].poll()
+            if sitl_rc is not None:
+                rc = sitl_rc
                 break
+            ap_rc = children[1].poll()
+            if ap_rc is not None:
+                if not is_crash(ap_rc):
+                    rc = ap_rc
+                    break
+                ran_s = time.monotonic() - ap_started
+                if restarts >= args.autopilot_restarts:
+                    report.event(f"autopilot died ({describe_exit(ap_rc)}) after {ran_s:.1f} s; "
+                                 f"{restarts} restart(s) used of {args.autopilot_restarts}: giving up, stopping")
+                    rc = ap_rc
+                    break
+                if ran_s >= BACKOFF_RESET_S:
+                    backoff_index = 0
+                wait = backoff_s(args.restart_backoff, backoff_index)
+                restarts += 1
+                backoff_index += 1
+                report.event(f"autopilot died ({describe_exit(ap_rc)}) after {ran_s:.1f} s; "
+                             f"restart {restarts} of {args.autopilot_restarts} in {wait:g} s")
+                deadline = time.monotonic() + wait
+                while not stop["now"] and time.monotonic() < deadline and children[0].poll() is None:
+                    time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+                if stop["now"] or children[0].poll() is not None:
+                    continue
+                children[1] = subprocess.Popen(ap_cmd)
+                ap_started = time.monotonic()
+                report.event(f"autopilot restarted (pid {children[1].pid})")
+                continue
             time.sleep(0.1)
     finally:
         for c in reversed(children):

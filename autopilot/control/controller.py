@@ -14,12 +14,22 @@ open-loop rotor-state estimate until the rotor-state observer replaces it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .design import GainPoint
+
+try:
+    from . import _control_c
+except ImportError:  # not built (no compiler at install time): the Python reference runs
+    _control_c = None
+
+#: ``XCELL_PURE_PYTHON=1`` (the switch of the compiled airframe too): new controllers run the
+#: Python reference
+PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
 
 
 @dataclass(frozen=True)
@@ -52,7 +62,22 @@ class Controller:
     """Scheduled LQR (see module docstring). ``schedule`` sorted by speed."""
 
     def __init__(self, schedule: Sequence[GainPoint], limits: ControlLimits = ControlLimits(),
-                 schedule_step_m_s: float = 0.25) -> None:
+                 schedule_step_m_s: float = 0.25, backend: str = "auto") -> None:
+        """``backend``: ``"c"`` the compiled step (:mod:`autopilot.control._control_c`, the
+        same doubles; ValueError when not built), ``"python"`` :meth:`update`'s reference
+        arithmetic, ``"auto"`` (default) the compiled step when built and
+        ``XCELL_PURE_PYTHON`` is not set."""
+        if backend == "auto":
+            backend = "c" if _control_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
+        if backend not in ("c", "python"):
+            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
+        if backend == "c" and _control_c is None:
+            raise ValueError("backend 'c': the extension autopilot.control._control_c is not built")
+        #: the implementation of the step, "c" or "python"
+        self.backend = backend
+        self._lqr_step = _control_c.lqr_step if backend == "c" else None
+        self._limits_src: ControlLimits | None = None
+        self._limits_pack: tuple = ()
         self.limits = limits
         self._step = schedule_step_m_s
         self.z = [0.0, 0.0, 0.0, 0.0]
@@ -122,6 +147,20 @@ class Controller:
         # flapping rows of the design model (a1_dot, b1_dot against states and pitches)
         self._flap_a = mix(g0.A[9:11], g1.A[9:11]).tolist()
         self._flap_b = mix(g0.B[9:11], g1.B[9:11]).tolist()
+        # the same numbers, flat, for the compiled step
+        self._gains_pack = tuple(self._x0 + self._d0 + [v for row in self._K for v in row]
+                                 + [v for row in self._Ki for v in row]
+                                 + [v for row in self._flap_a for v in row]
+                                 + [v for row in self._flap_b for v in row])
+
+    def _limits_packed(self) -> tuple:
+        lim = self.limits
+        if lim is not self._limits_src:  # set_velocity_error_max replaces the limits
+            self._limits_src = lim
+            self._limits_pack = tuple(float(v) for v in (
+                lim.vel_error_max, lim.attitude_ff_max, *lim.lon_rad, *lim.lat_rad, *lim.col_rad,
+                *lim.ped_rad, *lim.integrator_max))
+        return self._limits_pack
 
     def update(self, dt: float, uvw: Sequence[float], euler: Sequence[float], pqr: Sequence[float],
                vel_ref_body: Sequence[float], psi_ref: float, integrate: bool = True,
@@ -132,6 +171,20 @@ class Controller:
         ``attitude_ff`` (roll, pitch offsets, rad) is the attitude an acceleration demand needs:
         added to the trim attitude so the loop does not resist the manoeuvre it was asked for."""
         self._select(uvw[0] if schedule_speed is None else schedule_speed)
+        step = self._lqr_step
+        if step is not None:
+            z = self.z
+            r = step(self._gains_pack, self._limits_packed(), dt, uvw[0], uvw[1], uvw[2],
+                     euler[0], euler[1], euler[2], pqr[0], pqr[1], pqr[2], vel_ref_body[0],
+                     vel_ref_body[1], vel_ref_body[2], psi_ref, integrate, attitude_ff[0],
+                     attitude_ff[1], z[0], z[1], z[2], z[3], self.a1_hat, self.b1_hat)
+            z[0], z[1], z[2], z[3] = r[4], r[5], r[6], r[7]
+            self.a1_hat, self.b1_hat = r[8], r[9]
+            bits = r[10]
+            sat = self.saturated
+            sat[0], sat[1], sat[2], sat[3] = bool(bits & 1), bool(bits & 2), bool(bits & 4), bool(bits & 8)
+            self.last_e = r[11:]
+            return [r[0], r[1], r[2], r[3]]
         x0 = self._x0
         lim_v = self.limits.vel_error_max
         lim_a = self.limits.attitude_ff_max

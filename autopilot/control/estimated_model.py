@@ -17,8 +17,9 @@ Gate, per derivative and per scheduled speed (:class:`GateConfig`), every table:
 3. the network is not saturated: ``n_neurons < table.window`` (a network that used every
    centre has not found the structure);
 4. plausible: the same sign as the nominal entry and ``|value / nominal|`` within
-   ``ratio_range`` (a sign flip of a control or damping derivative is a broken estimate,
-   not a fault the controller can be redesigned for);
+   ``ratio_range`` (``ratio_min_by_entry`` lowers the floor for the cyclic effectiveness; a
+   sign flip of a control or damping derivative is a broken estimate, not a fault the
+   controller can be redesigned for);
 5. stable: it stayed within ``stable_rel_tol`` of the previous passing value for
    ``stable_steps`` consecutive tables (25 = 0.5 s at 50 Hz); any failed gate restarts the
    count.
@@ -57,6 +58,10 @@ class GateConfig:
     stable_rel_tol: float = 0.05
     rate_rel_per_s: float = 0.5
     ratio_range: tuple[float, float] = (0.2, 5.0)
+    #: lower ratio bounds that differ from ``ratio_range[0]``: a cyclic loss of effectiveness
+    #: to 20 % is a fault the redesign must see whole (A_lon, B_lat are identified to a few per
+    #: cent by a 3211; the speed and yaw derivatives keep the 0.2 floor)
+    ratio_min_by_entry: tuple[tuple[str, float], ...] = (("A_lon", 0.1), ("B_lat", 0.1))
     speed_window_m_s: float = 2.5
     #: entries whose nominal magnitude is below this are never overwritten (no relative scale)
     min_nominal: float = 1e-6
@@ -108,9 +113,10 @@ class _Track:
     reason: str = "no estimate"
 
 
-def gate_reason(est, nominal: float, window: int, cfg: GateConfig) -> str | None:
+def gate_reason(est, nominal: float, window: int, cfg: GateConfig, name: str = "") -> str | None:
     """Why one estimate fails gates 1-4 (None: it passes). ``est`` has value, ci95,
-    n_neurons, status (an :class:`autopilot.identification.Estimate`)."""
+    n_neurons, status (an :class:`autopilot.identification.Estimate`); ``name`` selects a
+    per-entry lower ratio bound (``cfg.ratio_min_by_entry``)."""
     v = getattr(est, "value", math.nan)
     try:
         v = float(v)
@@ -130,6 +136,7 @@ def gate_reason(est, nominal: float, window: int, cfg: GateConfig) -> str | None
         return "network saturated"
     ratio = v / nominal
     lo, hi = cfg.ratio_range
+    lo = dict(cfg.ratio_min_by_entry).get(name, lo)
     if ratio <= 0.0:
         return "sign differs from the nominal"
     if not lo <= ratio <= hi:
@@ -147,6 +154,7 @@ class EstimatedDesignModel:
         self.cfg = cfg
         self.entries = tuple(entries) if entries is not None else default_entries()
         self._tracks = {(s, e.name): _Track() for s in self.speeds for e in self.entries}
+        self._pinned: set[str] = set()  # entries set by pin(): the tables leave them alone
         self.version = 0  # bumped whenever an applied entry changes
 
     # ------------------------------------------------------------------ inputs
@@ -172,10 +180,12 @@ class EstimatedDesignModel:
         cfg = self.cfg
         changed = []
         for e in self.entries:
+            if e.name in self._pinned:
+                continue
             tr = self._tracks[(s, e.name)]
             nominal = self._nominal_entry(s, e)
             est = table.get(e.name) if hasattr(table, "get") else None
-            reason = "no estimate" if est is None else gate_reason(est, nominal, window, cfg)
+            reason = "no estimate" if est is None else gate_reason(est, nominal, window, cfg, e.name)
             if reason is None:
                 v = float(est.value)
                 if math.isfinite(tr.candidate) and abs(v - tr.candidate) <= cfg.stable_rel_tol * abs(tr.candidate):
@@ -212,10 +222,26 @@ class EstimatedDesignModel:
         tr.applied = new
         return True
 
+    def pin(self, values: Mapping[str, float]) -> None:
+        """Entries measured by another estimator (``values``: name -> ratio to nominal): set
+        at every scheduled speed (no gate, no rate limit) and never overwritten by the
+        identification's tables from now on (see autopilot/reconfig/effectiveness.py)."""
+        for name, r in values.items():
+            if not (math.isfinite(r) and any(e.name == name for e in self.entries)):
+                continue
+            self._pinned.add(name)
+            e = next(e for e in self.entries if e.name == name)
+            for s in self.speeds:
+                tr = self._tracks[(s, name)]
+                tr.target = tr.applied = float(r) * self._nominal_entry(s, e)
+                tr.reason = "pinned"
+        self.version += 1
+
     def reset(self) -> None:
         """Back to the nominal model everywhere (e.g. after a fault cleared)."""
         for tr in self._tracks.values():
             tr.__init__()
+        self._pinned.clear()
         self.version += 1
 
     def restart_stability(self) -> None:

@@ -343,18 +343,28 @@ def relaxed_to(criteria: Criteria, base: PointResult | None) -> Criteria:
 
 def check_design(schedule: Sequence[GainPoint], plant: DesignModel | None = None,
                  criteria: Criteria = Criteria(), actuators: ActuatorModel = ActuatorModel(),
-                 baseline: CheckResult | None = None) -> CheckResult:
+                 baseline: CheckResult | None = None, healthy: CheckResult | None = None) -> CheckResult:
     """§5.5 checks of every point of ``schedule`` against ``plant`` (default: each point's own
     design model). ``ok`` False with the reasons if any check fails or the plant cannot be
     evaluated. ``baseline`` (the check of the controller flying now, on the same plant): the
-    thresholds at each speed are relaxed to what it achieves (:func:`relaxed_to`)."""
+    thresholds at each speed are relaxed to what it achieves (:func:`relaxed_to`).
+    ``healthy`` (the nominal design on the nominal model: the loop the healthy vehicle flies):
+    a point that fails against ``baseline`` passes if it is no worse than that one -- a redesign
+    that restores the healthy loop after a fault is never refused because the faulted vehicle's
+    fixed gains happen to have more gain margin at the speed where the nominal design is
+    marginal (20 m/s lon: GM 2.2 dB)."""
     points, reasons = [], []
     base_at = {p.speed_m_s: p for p in baseline.points} if baseline is not None else {}
+    healthy_at = {p.speed_m_s: p for p in healthy.points} if healthy is not None else {}
     for g in schedule:
         try:
             a, b = (None, None) if plant is None else plant.linear_at(g.speed_m_s)
             crit = relaxed_to(criteria, base_at.get(g.speed_m_s))
             pr = check_point(g, a, b, crit, actuators)
+            ref = healthy_at.get(g.speed_m_s)
+            if not pr.ok and ref is not None and pr.max_real_eig < criteria.max_real_eig:
+                alt = check_point(g, a, b, relaxed_to(criteria, ref), actuators)
+                pr = alt if alt.ok else pr
         except (ValueError, np.linalg.LinAlgError) as exc:
             pr = PointResult(g.speed_m_s, np.array([]), math.nan, (), math.nan, math.nan,
                              (f"{g.speed_m_s:g} m/s: check failed: {exc}",))

@@ -137,6 +137,16 @@ def newest_truth_log(log_dir: str, instance: int) -> str | None:
     return max(files, key=os.path.getmtime) if files else None
 
 
+def restart_events(log_dir: str, instance: int) -> list[str]:
+    """The lines of ``log_dir/autopilot-<instance>-restarts.log``, xcell-vehicle's report of
+    autopilot crashes and restarts ("UTC-time event"); [] when there were none."""
+    try:
+        with open(os.path.join(log_dir, f"autopilot-{int(instance)}-restarts.log"), encoding="utf-8") as f:
+            return [line.rstrip("\n") for line in f]
+    except OSError:
+        return []
+
+
 def free_instances(n: int, start: int = 20, stop: int = MAX_INSTANCE, exclude: Iterable[int] = ()) -> list[int]:
     """``n`` instance numbers in ``start..stop`` (not in ``exclude``) whose ports are all free
     now and that no other run holds; they are reserved for this process until
@@ -361,6 +371,31 @@ class VehicleProcess:
             return None
         self.stop()
         return rc
+
+    # --- children (crash recovery) ----------------------------------------------------------------
+    def child_pid(self, module: str) -> int | None:
+        """Pid of the running child of ``xcell-vehicle`` whose command line names ``module``
+        (``"autopilot.cli.autopilot"``, ``"sitl.cli.sitl"``), or None (Linux /proc)."""
+        if self.proc is None:
+            return None
+        try:
+            with open(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children", encoding="ascii") as f:
+                pids = [int(x) for x in f.read().split()]
+        except OSError:
+            return None
+        for pid in pids:
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    argv = f.read().split(b"\0")
+            except OSError:
+                continue
+            if module.encode() in argv:
+                return pid
+        return None
+
+    def restart_events(self) -> list[str]:
+        """The lines of ``LOG_DIR/autopilot-N-restarts.log`` (xcell-vehicle's crash report)."""
+        return restart_events(self.cfg.log_dir, self.instance)
 
     # --- logs -------------------------------------------------------------------------------------
     def truth_path(self) -> str | None:

@@ -102,6 +102,10 @@ class GcsServer:
         self.links = LinkManager(sysid, self.component_id, log_dir,
                                  max_tcp_clients=max_tcp_clients, on_open=self._on_open,
                                  on_close=self._on_close)
+        if "XC_GCS_RX_BPS" in registry:  # the links' input budget (links.py), live
+            self._apply_rx_budget()
+            self._remove_rx_listener = registry.add_listener(lambda _c: self._apply_rx_budget(),
+                                                             prefix="XC_GCS_RX_BPS")
         urls = (default_urls(self.instance, host) if default_links else []) + list(extra_urls)
         try:
             self.links.add_urls(urls)
@@ -179,6 +183,9 @@ class GcsServer:
         if links is not None:
             links.close()
         self.params.close()
+        remove = getattr(self, "_remove_rx_listener", None)
+        if remove is not None:
+            remove()
 
     def __enter__(self) -> GcsServer:
         return self
@@ -194,6 +201,9 @@ class GcsServer:
         self._closed_rx_errors += link.rx_errors
         for key in [k for k, lk in self._peer_link.items() if lk is link]:
             del self._peer_link[key]
+
+    def _apply_rx_budget(self) -> None:
+        self.links.rx_rate_bytes_s = float(self.params.registry.get("XC_GCS_RX_BPS"))
 
     def _my_gcs_sysid(self) -> int:
         """SYSID_MYGCS (255 without the parameter): the ground station whose heartbeats

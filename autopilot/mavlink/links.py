@@ -27,6 +27,23 @@ closed and removed without affecting the others; a slow TCP reader gets whole fr
 up to ``max_tcp_out_bytes``, beyond which frames are dropped (``tx_dropped``).
 MAVLink 2 signing (:meth:`LinkManager.set_signing`, policy in :mod:`autopilot.mavlink.signing`)
 configures every link's parser and encoder; frames it refuses are counted in ``sign_rejected``.
+
+Input budget (CPU protection against a flooding or babbling peer; pymavlink parses in pure
+Python at ~10-60 us per message): every TCP and UDP link may bring in at most
+``rx_rate_bytes_s`` bytes per wall second (token bucket, ``rx_burst_bytes`` deep; defaults
+:data:`RX_RATE_BYTES_S`, :data:`RX_BURST_BYTES`), whatever they hold (valid frames or garbage).
+A TCP link over its budget is simply not read: the bytes wait in the kernel and TCP flow
+control slows the sender down; nothing is lost (``rx_throttled`` counts those polls). A UDP
+link over its budget has the excess datagrams read and discarded (``rx_dropped``, at most
+:data:`MAX_DROPS_PER_POLL` per poll), so what it sends after the flood is not queued behind
+stale data. Each link has its own budget, so a flood on one link does not slow the others.
+The bucket refills with the longer of the wall time and the sim time since the link's last
+read: at real time (``--speedup 1``, where lateness matters) that is wall time, the CPU's
+clock; a lockstep vehicle running faster than real time gets its budget per sim second, so a
+client paced on sim time is never throttled by the speed of the machine; an autopilot without
+a SITL (sim time stands still) still reads on wall time. The budget is far above what a
+ground station sends (a fast mission upload is a few kB/s). Other link kinds (Zenoh) are not
+budgeted.
 """
 
 from __future__ import annotations
@@ -34,6 +51,7 @@ from __future__ import annotations
 import logging
 import select
 import socket
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +70,13 @@ LOOPBACK = "127.0.0.1"
 
 _RECV_BYTES = 65536
 _MAX_READS_PER_POLL = 32  # per socket, bounds the time one busy link can take
+#: input budget of a TCP/UDP link: bytes per wall second and bucket depth (see module doc)
+RX_RATE_BYTES_S = 32768
+RX_BURST_BYTES = 8192
+#: UDP datagrams over the budget read and discarded per poll, at most
+MAX_DROPS_PER_POLL = 256
+#: kernel receive buffer of an accepted TCP client (SO_RCVBUF; see TcpLink)
+TCP_RCVBUF_BYTES = 65536
 
 
 def default_urls(instance: int, host: str = LOOPBACK) -> list[str]:
@@ -133,6 +158,10 @@ class Link:
         self.signing: Any = None
         self.sign_rejected = 0  # frames refused by signing (unsigned, bad signature, replay)
         self.tx_suppressed = 0  # frames not sent: unsigned listener and XC_SIGN_TLM_OPEN 0
+        #: input budget (bytes this poll may read; None: unbudgeted), set by LinkManager.poll
+        self.rx_allowance: int | None = None
+        self.rx_throttled = 0  # polls that left input unread: over the budget (TCP)
+        self.rx_dropped = 0  # datagrams discarded: over the budget (UDP)
 
     # -- socket side (subclasses) ---------------------------------------------------------
     def fileno(self) -> int:
@@ -241,7 +270,8 @@ class Link:
                 "rx_messages": self.rx_messages, "tx_messages": self.tx_messages,
                 "rx_errors": self.rx_errors, "tx_errors": self.tx_errors,
                 "tx_dropped": self.tx_dropped, "sign_rejected": self.sign_rejected,
-                "tx_suppressed": self.tx_suppressed}
+                "tx_suppressed": self.tx_suppressed, "rx_throttled": self.rx_throttled,
+                "rx_dropped": self.rx_dropped}
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name}{' closed' if self.closed else ''}>"
@@ -266,6 +296,10 @@ class TcpLink(Link):
         sock.setblocking(False)
         try:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            # a small receive window: a sender over the input budget is held back by TCP flow
+            # control at once, instead of filling megabytes of kernel buffer (auto-tuned up to
+            # tcp_rmem) that the kernel keeps compacting
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TCP_RCVBUF_BYTES)
         except OSError:
             pass
         self.sock = sock
@@ -281,9 +315,14 @@ class TcpLink(Link):
 
     def read_chunks(self) -> list[bytes]:
         chunks: list[bytes] = []
+        allow = self.rx_allowance
         for _ in range(_MAX_READS_PER_POLL):
+            want = _RECV_BYTES if allow is None else min(_RECV_BYTES, allow)
+            if want <= 0:
+                self.rx_throttled += 1  # over the budget: left in the kernel (flow control)
+                break
             try:
-                data = self.sock.recv(_RECV_BYTES)
+                data = self.sock.recv(want)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as exc:
@@ -295,7 +334,9 @@ class TcpLink(Link):
                 self.close()
                 break
             chunks.append(data)
-            if len(data) < _RECV_BYTES:
+            if allow is not None:
+                allow -= len(data)
+            if len(data) < want:
                 break
         return chunks
 
@@ -380,7 +421,11 @@ class UdpLink(Link):
 
     def read_chunks(self) -> list[bytes]:
         chunks: list[bytes] = []
+        allow = self.rx_allowance
         for _ in range(_MAX_READS_PER_POLL):
+            if allow is not None and allow <= 0:
+                self._drop_excess()
+                break
             try:
                 data, addr = self.sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
@@ -392,7 +437,20 @@ class UdpLink(Link):
                 self.peer = addr
             if data:
                 chunks.append(data)
+                if allow is not None:
+                    allow -= len(data)
         return chunks
+
+    def _drop_excess(self) -> None:
+        """Over the budget: discard what is queued (up to MAX_DROPS_PER_POLL datagrams)."""
+        for _ in range(MAX_DROPS_PER_POLL):
+            try:
+                self.sock.recv(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+            self.rx_dropped += 1
 
     def _write(self, frame: bytes) -> bool:
         try:
@@ -469,7 +527,9 @@ class LinkManager:
     def __init__(self, system_id: int, component_id: int = 1,
                  log_dir: str | Path | None = None, *, max_tcp_clients: int = 16,
                  max_tcp_out_bytes: int = 1 << 20, on_open: LinkCallback | None = None,
-                 on_close: LinkCallback | None = None, tlog_flush_s: float = 1.0) -> None:
+                 on_close: LinkCallback | None = None, tlog_flush_s: float = 1.0,
+                 rx_rate_bytes_s: float = RX_RATE_BYTES_S, rx_burst_bytes: float = RX_BURST_BYTES,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.system_id = int(system_id)
         self.component_id = int(component_id)
         self.log_dir = Path(log_dir) if log_dir is not None else None
@@ -478,6 +538,11 @@ class LinkManager:
         self.on_open = on_open
         self.on_close = on_close
         self.tlog_flush_s = float(tlog_flush_s)
+        #: input budget of every TCP/UDP link (see module doc); rate 0 disables it
+        self.rx_rate_bytes_s = float(rx_rate_bytes_s)
+        self.rx_burst_bytes = float(rx_burst_bytes)
+        self.clock = clock
+        self._rx_tokens: dict[int, tuple[float, float, float]] = {}  # id(link) -> (tokens, wall s, sim s)
         self.servers: list[TcpServer] = []
         self._links: list[Link] = []
         self._names: set[str] = set()
@@ -594,7 +659,14 @@ class LinkManager:
             link: Link = obj
             if link.closed:
                 continue
-            for chunk in link.read_chunks():
+            budgeted = self.rx_rate_bytes_s > 0 and isinstance(link, TcpLink | UdpLink)
+            if budgeted:
+                link.rx_allowance = self._refill(link, now_s)
+            chunks = link.read_chunks()
+            if budgeted:
+                tokens, wall, sim = self._rx_tokens[id(link)]
+                self._rx_tokens[id(link)] = (tokens - sum(len(c) for c in chunks), wall, sim)
+            for chunk in chunks:
                 for msg in link.parse(chunk, now_s):
                     out.append((link, msg))
         self._reap()
@@ -604,8 +676,20 @@ class LinkManager:
                 tap(link, msg)
         return out
 
+    def _refill(self, link: Link, now_sim_s: float) -> int:
+        """The link's token bucket after the time since its last read (the longer of wall and
+        sim time: see the module doc); returns the bytes it may read."""
+        now = self.clock()
+        tokens, last, last_sim = self._rx_tokens.get(id(link), (self.rx_burst_bytes, now, now_sim_s))
+        elapsed = max(now - last, now_sim_s - last_sim)
+        tokens = min(self.rx_burst_bytes, tokens + max(0.0, elapsed) * self.rx_rate_bytes_s)
+        self._rx_tokens[id(link)] = (tokens, now, now_sim_s)
+        return int(tokens)
+
     def _accept(self, server: TcpServer) -> None:
-        for conn, addr in server.accept_all():
+        batch = server.accept_all()
+        first = server.clients_accepted - len(batch) + 1  # the number of each client in turn
+        for k, (conn, addr) in enumerate(batch):
             n_tcp = sum(1 for lk in self._links if isinstance(lk, TcpLink))
             if n_tcp >= self.max_tcp_clients:
                 self.clients_refused += 1
@@ -613,7 +697,7 @@ class LinkManager:
                             addr, self.max_tcp_clients)
                 conn.close()
                 continue
-            name = self._unique_name(f"tcp{server.endpoint.port}-{server.clients_accepted}")
+            name = self._unique_name(f"tcp{server.endpoint.port}-{first + k}")
             link = TcpLink(conn, addr, name, self.system_id, self.component_id,
                            self._tlog_for(name), self.max_tcp_out_bytes)
             log.info("TCP %s: client %s connected (link %s)", server.endpoint.url, addr, name)
@@ -625,6 +709,7 @@ class LinkManager:
         keep = []
         for lk in self._links:
             if lk.closed:
+                self._rx_tokens.pop(id(lk), None)
                 if self.on_close is not None:
                     self.on_close(lk)
             else:

@@ -713,6 +713,20 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      {"values": {0: "Fixed gains", 1: "LQR redesign", 2: "NN-RFC"}}),
     ("XC_RFC_THRESH", F, 0.1, 0.01, 1.0, "", "Relative change of an estimated model entry that "
      "triggers an LQR redesign in XC_RFC_MODE 1 (after a detected fault: a fifth of it)"),
+    ("XC_RFC_EXCITE", I8, 1, 0, 2, "", "Automatic excitation for the redesign (closed-loop 3211 "
+     "of XC_RFC_EXC_MAG on one axis at a time, only in a steady hover, stopped at once by a "
+     "manoeuvre, a mode change or 0.2 rad of tilt): 0 off, 1 after a detected fault on the axes "
+     "it points to (in XC_RFC_MODE 1 only), 2 also every XC_RFC_EXC_PER s of hover on both "
+     "cyclic axes (any mode: a cyclic loss of effectiveness is then detected from the estimates)",
+     {"values": {0: "Off", 1: "After a fault", 2: "After a fault and periodically"}}),
+    ("XC_RFC_EXC_MAG", F, 0.005, 0.002, 0.05, "rad", "Magnitude of the automatic 3211 (blade "
+     "pitch; 0.2 s units: a 1.4 s multistep)"),
+    ("XC_RFC_EXC_PER", F, 20.0, 5.0, 600.0, "s", "Period of the automatic excitation with "
+     "XC_RFC_EXCITE 2 (sim time in a steady hover)"),
+    ("XC_RFC_RNORM", F, 1.0, 0.0, 1.0, "", "Effectiveness normalisation of the redesign: the "
+     "cyclic input weights R_lon, R_lat are scaled by (estimated / nominal A_lon, B_lat)^(2 x "
+     "this); 1 restores the nominal closed loop after a loss of effectiveness, 0 re-solves with "
+     "the same weights (gains rise only partly)"),
     # --- MAVLink 2 signing (autopilot/mavlink/signing.py; the key is set by SETUP_SIGNING) ----
     ("XC_SIGN_REQUIRE", I8, 1, 0, 1, "", "With a signing key set: 1 every link rejects unsigned "
      "and wrongly signed messages (ArduPilot's behaviour on its telemetry ports; we have no USB "
@@ -724,6 +738,12 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      "unsigned (ArduPilot: telemetry downlink unaffected), 0 such links get nothing and only "
      "RADIO_STATUS is accepted unsigned. Takes effect at once",
      {"values": {0: "Signed links only", 1: "Read-only open"}}),
+    # --- MAVLink link input budget (autopilot/mavlink/links.py) --------------------------------
+    ("XC_GCS_RX_BPS", I32, 32768, 0, 10000000, "B/s", "Input budget of every TCP and UDP "
+     "MAVLink link, bytes per wall second (bucket of 8192 B): a flooding or babbling peer is "
+     "read at this rate (TCP: the rest waits, flow control; UDP: the excess is discarded and "
+     "counted), so it cannot take the CPU of the 400 Hz loop; 0 disables the budget. "
+     "Takes effect at once"),
 )
 
 

@@ -10,6 +10,17 @@ durable.
 A file that cannot be read or parsed (truncated by a disk-full event, edited by hand, bit rot)
 must never stop the vehicle from booting: it is renamed aside to ``<name>.corrupt-N`` (kept for
 inspection, never overwritten), a warning is logged, and the caller falls back to defaults.
+It also removes the temporary files (``.<name>.*.tmp``) that writes of ``path`` interrupted by
+a crash or a SIGKILL left behind: such a write never reached its rename, so ``path`` still
+holds the previous complete file and the temporary file is garbage. (Only one process writes
+an instance's files, and it reads them at its start, before it writes any.)
+
+What a crash can do, and what it cannot: a process killed at any instant (SIGKILL, a crash)
+leaves the old or the new file, because the rename is atomic and the kernel keeps what was
+written; a power loss or kernel crash also leaves the old or the new file because the data is
+fsync'ed before the rename and the directory after it. A write that the caller reported done
+(the function returned) is durable in both cases. ``tests/test_storage_kill9.py`` kills the
+autopilot at random moments during parameter sets, mission uploads and signing setup.
 """
 
 from __future__ import annotations
@@ -86,6 +97,31 @@ def quarantine(path: str | os.PathLike[str]) -> Path | None:
     return dst
 
 
+def stale_temps(path: str | os.PathLike[str]) -> list[Path]:
+    """The temporary files of interrupted :func:`atomic_write_text` calls on ``path``."""
+    target = Path(path)
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return []
+    prefix = "." + target.name + "."
+    return [target.parent / n for n in names if n.startswith(prefix) and n.endswith(".tmp")]
+
+
+def remove_stale_temps(path: str | os.PathLike[str]) -> int:
+    """Delete the :func:`stale_temps` of ``path``; returns how many were removed (logged)."""
+    removed = 0
+    for tmp in stale_temps(path):
+        try:
+            tmp.unlink()
+            removed += 1
+        except OSError as exc:
+            log.warning("cannot remove the interrupted write %s: %s", tmp, exc)
+    if removed:
+        log.info("%s: removed %d temporary file(s) of an interrupted write", path, removed)
+    return removed
+
+
 @dataclass
 class ReadResult:
     """Outcome of :func:`read_json_or_quarantine`: ``status`` is "ok", "missing" or "corrupt"."""
@@ -101,6 +137,7 @@ def read_json_or_quarantine(path: str | os.PathLike[str], what: str) -> ReadResu
     is moved aside, a warning logged, status "corrupt".  ``what`` names the content in the log
     ("parameter file", "mission file" ...)."""
     src = Path(path)
+    remove_stale_temps(src)
     if not src.exists():
         return ReadResult("missing")
     try:

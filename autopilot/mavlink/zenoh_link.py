@@ -79,8 +79,13 @@ class ZenohLink(Link):
     # -- loop thread ------------------------------------------------------------------------
     @property
     def rx_dropped(self) -> int:
-        """rx samples dropped because the loop fell MAX_RX_QUEUE behind."""
-        return self._rx.dropped
+        """rx samples dropped because the loop fell MAX_RX_QUEUE behind (Zenoh links have no
+        input budget, so the base class' budget counter stays 0 here)."""
+        return self._rx.dropped + getattr(self, "_rx_dropped_budget", 0)
+
+    @rx_dropped.setter
+    def rx_dropped(self, value: int) -> None:
+        self._rx_dropped_budget = int(value)
 
     def fileno(self) -> int:
         return self._rx.fileno()

@@ -69,6 +69,7 @@ accelerometer bias. ``aligned`` turns true once the covariance is below the conf
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -79,6 +80,20 @@ from sitl.common.frames import euler_to_quaternion, quaternion_to_euler
 
 from .config import NavConfig
 from .status import NavStatus, SensorCounters
+
+try:
+    from . import _ekf_c
+except ImportError:  # not built (no compiler at install time): the Python reference runs
+    _ekf_c = None
+
+#: ``XCELL_PURE_PYTHON=1`` (the switch of the compiled airframe too) makes every new filter run
+#: the Python reference (read when a filter is built)
+PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
+
+
+def compiled_kernels_available() -> bool:
+    """True if the compiled kernels (:mod:`autopilot.navigation._ekf_c`) are importable."""
+    return _ekf_c is not None
 
 #: error-state layout
 ATT, VEL, POS, BG, BA, BARO = 0, 3, 6, 9, 12, 15
@@ -287,9 +302,25 @@ class NavFilter:
     immediately when they are already due). The object does no I/O and reads no clock.
     """
 
-    def __init__(self, config: NavConfig | None = None) -> None:
+    def __init__(self, config: NavConfig | None = None, backend: str = "auto") -> None:
+        """``backend``: ``"c"`` the compiled kernels (strapdown, covariance propagation, the
+        baro/mag/GPS updates; ValueError when not built), ``"python"`` the reference
+        implementation below, ``"auto"`` (default) the compiled kernels when built and
+        ``XCELL_PURE_PYTHON`` is not set. The strapdown is the same doubles either way; the
+        covariance products sum in another order than numpy's BLAS (agreement to rounding,
+        tests/test_navigation_fast.py)."""
         cfg = config if config is not None else NavConfig()
         self.config = cfg
+        if backend == "auto":
+            backend = "c" if _ekf_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
+        if backend not in ("c", "python"):
+            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
+        if backend == "c" and _ekf_c is None:
+            raise ValueError("backend 'c': the extension autopilot.navigation._ekf_c is not built")
+        #: the implementation in use, "c" or "python"
+        self.backend = backend
+        self._k = _ekf_c if backend == "c" else None
+        self._strap = _ekf_c.strapdown_step if backend == "c" else strapdown_step
         self._dt_nom = 1.0 / cfg.imu_rate_hz
         self._half_dt = 0.5 * self._dt_nom
         self._g = cfg.gravity_m_s2
@@ -324,6 +355,7 @@ class NavFilter:
             raise ValueError("magnetic field with no horizontal component gives no heading")
         #: heading-update Jacobian on the attitude error, and heading noise variance (rad^2)
         self._mag_h3 = np.array([-m_d * m_n / h2, -m_d * m_e / h2, 1.0])
+        self._mag_h3_t = tuple(self._mag_h3.tolist())
         self._mag_r = cfg.mag_std_gauss ** 2 / h2
         #: samples whose horizontal part is below a quarter of the reference are not fused
         self._mag_h2_min = h2 / 16.0
@@ -412,7 +444,7 @@ class NavFilter:
         if self._initialised:
             o = self._out
             b = self._bias
-            o = strapdown_step(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9],
+            o = self._strap(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9],
                                gx - b[0], gy - b[1], gz - b[2], ax - b[3], ay - b[4], az - b[5],
                                dt, self._g)
             self._out = o
@@ -497,7 +529,7 @@ class NavFilter:
         n = self._nav
         b = self._bias
         dt = e[1]
-        n = strapdown_step(n[0], n[1], n[2], n[3], n[4], n[5], n[6], n[7], n[8], n[9],
+        n = self._strap(n[0], n[1], n[2], n[3], n[4], n[5], n[6], n[7], n[8], n[9],
                            e[2] - b[0], e[3] - b[1], e[4] - b[2],
                            e[5] - b[3], e[6] - b[4], e[7] - b[5], dt, self._g)
         self._nav = n
@@ -558,6 +590,9 @@ class NavFilter:
         self._cov_dvd = 0.0
         self._cov_n = 0
         n = self._nav
+        if self._k is not None:
+            self._k.propagate_cov(self._P, self._q_rate, n[0], n[1], n[2], n[3], T, a1, a2, a3)
+            return
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = quaternion_to_dcm(n[0], n[1], n[2], n[3])
         # S R with S = [dV]x = [[0,-a3,a2],[a3,0,-a1],[-a2,a1,0]]
         s00 = -a3 * r10 + a2 * r20
@@ -610,6 +645,9 @@ class NavFilter:
     def _scalar_update(self, pht: np.ndarray, s: float, y: float) -> None:
         """Kalman update for one scalar measurement with P H^T = ``pht``, innovation
         variance ``s`` and innovation ``y``."""
+        if self._k is not None:
+            self._inject(self._k.scalar_update(self._P, pht, s, y))
+            return
         k = self._kn
         np.multiply(pht, 1.0 / s, out=k)
         tmp = self._tmp
@@ -679,6 +717,9 @@ class NavFilter:
     def _block_update(self, i0: int, y: list[float], r) -> None:
         """Kalman update for a measurement of the contiguous error states i0..i0+m-1 (H is a
         selection), innovation ``y`` and diagonal noise variances ``r``."""
+        if self._k is not None:
+            self._inject(self._k.block_update(self._P, i0, y, r))
+            return
         m = len(y)
         P = self._P
         rows = P[i0:i0 + m, :]  # = H P
@@ -709,6 +750,16 @@ class NavFilter:
         if t_meas < self._t_ekf - self._half_dt:
             bs.late += 1
         y = (alt - self._baro_offset_m) + self._nav[9]
+        if self._k is not None:
+            bs.ratio, d = self._k.baro_update(self._P, y, self._baro_var, self.config.baro_gate_chi2)
+            bs.t_processed = t_meas
+            if d is None:
+                bs.rejected += 1
+                return
+            bs.t_ok = t_meas
+            self._inject(d)
+            bs.fused += 1
+            return
         P = self._P
         # y = -dpd + dh0: H has -1 at pd and +1 at the datum
         s = float(P[POS + 2, POS + 2] - 2.0 * P[POS + 2, BARO] + P[BARO, BARO]) + self._baro_var
@@ -736,6 +787,18 @@ class NavFilter:
         if h2 < self._mag_h2_min:  # field (nearly) vertical or sensor dead: no heading information
             return
         y = _wrap_pi(self.config.mag_declination_rad - math.atan2(m_e, m_n))
+        if self._k is not None:
+            h = self._mag_h3_t
+            ms.ratio, d = self._k.mag_update(self._P, h[0], h[1], h[2], y, self._mag_r,
+                                             self.config.mag_gate_chi2)
+            ms.t_processed = t_meas
+            if d is None:
+                ms.rejected += 1
+                return
+            ms.t_ok = t_meas
+            self._inject(d)
+            ms.fused += 1
+            return
         # Jacobian and noise from the reference field, not from the noisy sample: a gain
         # built from the same noise as the innovation would bias the tilt
         P = self._P
@@ -889,7 +952,7 @@ class NavFilter:
         b = self._bias
         rebuilt: list[tuple] = []
         for e in self._imu_buf:
-            out = strapdown_step(out[0], out[1], out[2], out[3], out[4], out[5], out[6],
+            out = self._strap(out[0], out[1], out[2], out[3], out[4], out[5], out[6],
                                  out[7], out[8], out[9], e[2] - b[0], e[3] - b[1],
                                  e[4] - b[2], e[5] - b[3], e[6] - b[4], e[7] - b[5],
                                  e[1], self._g)
@@ -900,6 +963,43 @@ class NavFilter:
         self._out = out
         self._last_entry = e0[:8] + (self._nav, acc)
         self._fuse_due_now()
+
+    def initialise_in_flight(self, t_s: float, q_wxyz: Sequence[float], vel_ned_m_s: Sequence[float],
+                             pos_ned_m: Sequence[float], gyro_bias_rad_s: Sequence[float],
+                             accel_bias_m_s2: Sequence[float], baro_datum_m: float,
+                             std: dict[str, float]) -> None:
+        """Start the filter at ``t_s`` (s) from a state found in flight instead of the static
+        alignment (an autopilot restarted in the air, :mod:`autopilot.warmstart`): attitude
+        (body -> NED quaternion), NED velocity (m/s) and position (m), biases (body) and baro
+        datum (m). ``std``: 1-sigma of ``tilt``, ``heading`` (rad), ``vel`` (m/s), ``pos_h``,
+        ``pos_v`` (m), ``gyro_bias`` (rad/s), ``accel_bias`` (m/s^2), ``baro`` (m); the
+        covariance is diagonal. Feed the IMU samples after ``t_s`` with :meth:`predict` as
+        usual. ``aligned`` is set at once when these figures are within the aligned bounds."""
+        self.reset()
+        q = tuple(float(v) for v in q_wxyz)
+        self._nav = q + tuple(float(v) for v in vel_ned_m_s) + tuple(float(v) for v in pos_ned_m) + (0.0, 0.0, 0.0)
+        self._bias = tuple(float(v) for v in gyro_bias_rad_s) + tuple(float(v) for v in accel_bias_m_s2)
+        self._baro_offset_m = float(baro_datum_m)
+        d = self._Pdiag
+        d[ATT:ATT + 2] = std["tilt"] ** 2
+        d[ATT + 2] = std["heading"] ** 2
+        d[VEL:VEL + 3] = std["vel"] ** 2
+        d[POS:POS + 2] = std["pos_h"] ** 2
+        d[POS + 2] = std["pos_v"] ** 2
+        d[BG:BG + 3] = std["gyro_bias"] ** 2
+        d[BA:BA + 3] = std["accel_bias"] ** 2
+        d[BARO] = std["baro"] ** 2
+        self._initialised = True
+        self._t_init = self._t_ekf = float(t_s)
+        self._t_imu = self._t_first_imu = float(t_s)
+        self._out = self._nav
+        acc = self._acc = (1.0, 0.0, 0.0, 0.0) + (0.0,) * 6
+        self._last_entry = (float(t_s), self._dt_nom, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self._nav, acc)
+        cfg = self.config
+        self._aligned = (std["tilt"] <= cfg.aligned_max_tilt_std_rad
+                         and std["heading"] <= cfg.aligned_max_heading_std_rad
+                         and std["vel"] <= cfg.aligned_max_vel_std_m_s
+                         and max(std["pos_h"], std["pos_v"]) <= cfg.aligned_max_pos_std_m)
 
     def _init_covariance(self, q, u, n_imu: int, n_mag: int, n_gps: int, n_baro: int) -> None:
         """Initial P with the tilt/heading errors tied to the horizontal accel bias."""

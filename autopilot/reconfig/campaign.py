@@ -62,6 +62,13 @@ def _base() -> list[tuple[str, tuple[Mapping, ...], str]]:
         ("cg_fwd5cm", ({"kind": "cg_shift", "offset_body_m": [0.05, 0.0, 0.0]},), "c.g. 5 cm forward"),
         ("engine70", ({"kind": "engine_power", "factor": 0.7},), "engine power -30 %"),
         ("tail60", ({"kind": "tail_rotor", "factor": 0.6},), "tail-rotor effectiveness -40 %"),
+        # severe faults, where the fixed gains' loops lose their margins (docs/reconfiguration.md)
+        ("lon_loe80", ({"kind": "actuator_loe", "channel": "lon", "factor": 0.2},), "lon cyclic 20 % effective"),
+        ("lat_loe80", ({"kind": "actuator_loe", "channel": "lat", "factor": 0.2},), "lat cyclic 20 % effective"),
+        ("lon_loe70_cg", ({"kind": "actuator_loe", "channel": "lon", "factor": 0.3},
+                          {"kind": "cg_shift", "offset_body_m": [0.05, 0.0, 0.0]}),
+         "lon cyclic 30 % effective and the c.g. 5 cm forward"),
+        ("tail40", ({"kind": "tail_rotor", "factor": 0.4},), "tail-rotor effectiveness -60 %"),
     ]
 
 

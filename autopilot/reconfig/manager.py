@@ -43,12 +43,23 @@ from collections.abc import Callable, Sequence
 from autopilot.control.design import DEFAULT_SPEEDS, DesignModel, GainPoint, LqrWeights
 from autopilot.control.estimated_model import EstimatedDesignModel, FrozenDesignModel, GateConfig
 
+from .effectiveness import NAME_OF_AXIS, EffectivenessIV
+from .excitation import AutoExcitation, ExcitationConfig, axes_for_channel
 from .monitor import FaultMonitor, MonitorConfig
-from .redesign import RedesignWorker, redesign_job
+from .redesign import (
+    CYCLIC_EFFECTIVENESS,
+    DEFAULT_ACTUATORS,
+    DEFAULT_CRITERIA,
+    RedesignWorker,
+    normalised_weights,
+    redesign_job,
+)
 
 SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 3, 4, 5, 6
 MODE_NAMES = {0: "fixed gains", 1: "LQR redesign", 2: "NN-RFC"}
 AVAILABLE_MODES = (0, 1)
+#: flight modes the automatic excitation may run in (a hover; never AUTO legs, RTL, LAND)
+EXCITE_MODES = ("GUIDED", "LOITER", "POSHOLD", "BRAKE", "ALT_HOLD")
 
 
 class Reconfigurator:
@@ -85,6 +96,7 @@ class Reconfigurator:
         self.manoeuvre_acc_m_s2 = 1.0  # the legs accelerate at WPNAV_ACCEL (2.5 m/s^2)
         self.manoeuvre_hold_s = 2.0  # ... and for this long after
         self._manoeuvre_until = 0.0
+        self._excite_hold_until = 0.0
         self._after_fault = False
         self._live = None
         self._flight = None
@@ -92,6 +104,24 @@ class Reconfigurator:
         #: what happened, for tests and the campaign: (t_s, event, detail)
         self.events: list[tuple[float, str, str]] = []
         self.last_bump_rad = 0.0
+        #: automatic excitation (XC_RFC_EXCITE; autopilot/reconfig/excitation.py)
+        self.excite = AutoExcitation()
+        self._excite_key: tuple | None = None
+        self._excite_cfg = ExcitationConfig()
+        #: a gated cyclic-effectiveness estimate this far from nominal (relative) is a fault
+        #: (the identification as a residual: what the innovations do not show in hover)
+        self.param_fault_rel = 0.3
+        self.param_clear_rel = 0.15
+        self._param_faults: set[str] = set()
+        self._next_param_t = 0.0
+        #: the instrumental-variable estimate of the excited axis' effectiveness
+        #: (effectiveness.py); accepted when its 95 % half-width is below ``iv_ci_max``
+        self._iv: EffectivenessIV | None = None
+        self._iv_t = 0.0
+        self.iv_ci_max = 0.15
+        self.iv_ratio_range = (0.08, 1.5)
+        #: accepted IV estimates: (t_s, name, ratio, ci95)
+        self.effectiveness: list[tuple[float, str, float, float]] = []
 
     # ------------------------------------------------------------------ inputs
     def on_table(self, table, speed_m_s: float) -> None:
@@ -116,13 +146,19 @@ class Reconfigurator:
             self._pending = None
             self.mode = 0
             self.monitor.stop()
+            self.excite.stop(t_s, "reboot")
+            flight.excitation = self.excite
         self._register(proc)
         if proc.schedule is not self._nominal_schedule:  # new weights: nominal gains redesigned
             self._nominal_schedule = proc.schedule
             self._flying_schedule = None
             self._designed_from = self._nominal_frozen
         self._mode_logic(t_s, proc)
+        self._excitation_step(t_s, proc)
         self._monitor_step(t_s, proc)
+        if t_s >= self._next_param_t:
+            self._next_param_t = t_s + self.check_period_s
+            self._param_check(t_s, proc)
         if self.mode == 1:
             self._redesign_logic(t_s, proc)
         elif self._pending is not None and t_s >= self._pending[1]:
@@ -189,8 +225,12 @@ class Reconfigurator:
         if self._worker is None:
             self._worker = RedesignWorker(self.worker_kind)
         self._key += 1
-        self._worker.submit(self._key, self.job, model, self.weights(), self.speeds,
-                            list(proc.flight.ctl.schedule))
+        alpha = getattr(proc.flight.p, "rfc_rnorm", 1.0)
+        alpha = float(alpha) if isinstance(alpha, int | float) and math.isfinite(alpha) else 0.0
+        weights = normalised_weights(self.weights(), self.estimated.corrections(0.0), alpha)
+        self._worker.submit(self._key, self.job, model, weights, self.speeds,
+                            list(proc.flight.ctl.schedule), DEFAULT_CRITERIA, DEFAULT_ACTUATORS,
+                            tuple(proc.schedule))
         self._pending = (self._key, t_s + self.apply_delay_s, model, change)
         self.events.append((t_s, "submit", f"{100 * change:.1f}%"))
 
@@ -217,7 +257,9 @@ class Reconfigurator:
         if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > self.manoeuvre_acc_m_s2 \
                 or getattr(fl, "_turning_to_track", False):
             self._manoeuvre_until = t_s + self.manoeuvre_hold_s
-        if t_s < self._manoeuvre_until:
+        if self.excite.active:
+            self._excite_hold_until = t_s + self.manoeuvre_hold_s  # our own injection is no fault
+        if t_s < self._manoeuvre_until or t_s < self._excite_hold_until:
             return  # a manoeuvre (and the vehicle's lag behind it): not evidence of a fault
         ev = mon.update(t_s, obs.est.innovation[:6])
         if ev is None:
@@ -230,6 +272,8 @@ class Reconfigurator:
             self._holdoff_until = t_s
             self.estimated.restart_stability()
             self._text(proc, t_s, SEV_WARNING, f"RFC: fault detected ({ch} residual {mon.score:.0f} sigma)", "fault")
+            if self.mode == 1 or self.excite.cfg.policy == 2:
+                self.excite.request(axes_for_channel(mon.fault_channel), f"fault {ch}")
         elif ev == "cleared":
             self._after_fault = False
             self._text(proc, t_s, SEV_INFO, "RFC: fault cleared (residuals back in band)", "cleared")
@@ -237,6 +281,118 @@ class Reconfigurator:
             self._after_fault = False
             self._text(proc, t_s, SEV_INFO, "RFC: fault accommodated (residuals settled)", "accommodated")
         self._publish(proc, t_s, ev)
+
+    def _excitation_config(self, p) -> ExcitationConfig:
+        vals = (getattr(p, "rfc_excite", 0.0), getattr(p, "rfc_exc_magnitude", 0.005),
+                getattr(p, "rfc_exc_period_s", 20.0))
+        if vals != self._excite_key:
+            self._excite_key = vals
+            ok = all(isinstance(v, int | float) and math.isfinite(v) for v in vals)
+            cfg = ExcitationConfig(int(vals[0]), float(vals[1]), float(vals[2])) if ok else ExcitationConfig()
+            self._excite_cfg = cfg if not cfg.problems() else ExcitationConfig()
+        return self._excite_cfg
+
+    def _excitation_step(self, t_s: float, proc) -> None:
+        """Automatic excitation (excitation.py): policy 1 only in mode 1 (the redesign is what
+        needs it), policy 2 in any mode (detection)."""
+        fl = proc.flight
+        cfg = self._excitation_config(fl.p)
+        if cfg.policy == 1 and self.mode != 1:
+            cfg = ExcitationConfig(0)
+        self.excite.configure(cfg)
+        if cfg.policy == 0 and not self.excite.active:
+            return
+        nav = fl.nav
+        steady = (fl.armed and not fl.landed and fl.phase == "fly" and fl.mode in EXCITE_MODES
+                  and not fl.sysid.active and nav is not None and t_s >= self._manoeuvre_until
+                  and math.hypot(nav.vel_ned_m_s[0], nav.vel_ned_m_s[1])
+                  < cfg.max_speed_m_s * (cfg.continue_factor if self.excite.active else 1.0))
+        acc = getattr(fl, "_acc_ff", (0.0, 0.0, 0.0))
+        if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > self.manoeuvre_acc_m_s2 \
+                or getattr(fl, "_turning_to_track", False):
+            steady = False  # a leg is starting: never excite on top of it
+        n = len(self.excite.events)
+        self.excite.update(t_s, steady, nav.euler_rad if nav is not None else (0.0, 0.0, 0.0))
+        for t, what, axis, why in self.excite.events[n:]:
+            if what == "start":
+                self._text(proc, t, SEV_INFO, f"RFC: excite {axis} 3211 {cfg.magnitude_rad:.3f} rad ({why})"[:50],
+                           "excite")
+                self._iv_start(t_s)
+            elif what == "abort":
+                self._text(proc, t, SEV_NOTICE, f"RFC: excitation {axis} stopped: {why}"[:50], "excite_abort")
+                self._iv = None
+            else:
+                self.events.append((t, "excite_done", axis))
+                self._iv_finish(proc, t_s)
+        if self._iv is not None and self.excite.active and nav is not None:
+            self._iv_step(t_s, fl, nav)
+
+    def _iv_start(self, t_s: float) -> None:
+        m = self.excite.manoeuvre
+        if m is None or m.cfg.axis not in NAME_OF_AXIS:
+            self._iv = None
+            return
+        nominal = self.estimated.nominal
+        a, b = nominal.linear_at(0.0)
+        x0, d0 = nominal.trim_at(0.0)
+        self._iv = EffectivenessIV(m.cfg.axis, a, b, x0, d0, DEFAULT_ACTUATORS)
+        self._iv_t = t_s
+
+    def _iv_step(self, t_s: float, fl, nav) -> None:
+        """Feed the estimator the measured state and the blade pitches sent this step."""
+        dt = t_s - self._iv_t
+        self._iv_t = t_s
+        phi, theta, psi = nav.euler_rad
+        vn, ve, vd = nav.vel_ned_m_s
+        sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+        sp, cp = math.sin(psi), math.cos(psi)
+        u = ct * cp * vn + ct * sp * ve - st * vd
+        v = (sf * st * cp - cf * sp) * vn + (sf * st * sp + cf * cp) * ve + sf * ct * vd
+        w = (cf * st * cp + sf * sp) * vn + (cf * st * sp - sf * cp) * ve + cf * ct * vd
+        p, q, r = nav.body_rate_rad_s
+        delta = [lo + 0.5 * (c + 1.0) * (hi - lo) for c, (lo, hi) in zip(fl.controls[:4], fl.hil_ranges)]
+        m = self.excite.manoeuvre
+        inj = m.injection(fl.t) if m is not None else 0.0
+        self._iv.step(dt, (u, v, w, phi, theta, psi, p, q, r), delta, inj)
+
+    def _iv_finish(self, proc, t_s: float) -> None:
+        """A completed excitation: its effectiveness estimate, if tight, is pinned into the
+        estimated model (the identification's A_lon/B_lat/M_a1/L_b1 are biased by the
+        observer after such a fault: effectiveness.py) and triggers the redesign."""
+        iv, self._iv = self._iv, None
+        res = iv.result() if iv is not None else None
+        if res is None:
+            return
+        lo, hi = self.iv_ratio_range
+        ok = res.ci95 < self.iv_ci_max and lo <= res.ratio <= hi
+        self.events.append((t_s, "effectiveness", f"{res.name} {res.ratio:.3f} +-{res.ci95:.3f} "
+                            f"{'accepted' if ok else 'rejected'}"))
+        self._text(proc, t_s, SEV_INFO if ok else SEV_NOTICE,
+                   f"RFC: {res.name} {res.ratio:.2f}x +-{res.ci95:.2f} {'ok' if ok else 'unused'}", "effectiveness")
+        if not ok:
+            return
+        self.effectiveness.append((t_s, res.name, res.ratio, res.ci95))
+        flap = "M_a1" if res.name == "A_lon" else "L_b1"
+        self.estimated.pin({res.name: res.ratio, flap: 1.0})
+
+    def _param_check(self, t_s: float, proc) -> None:
+        """The identification as a residual: a gated cyclic-effectiveness estimate more than
+        ``param_fault_rel`` from nominal is announced as a fault (once; cleared below
+        ``param_clear_rel``). A loss of cyclic effectiveness does not show in the hover
+        innovations; with excitation it shows here."""
+        ratios = self.estimated.corrections(0.0)
+        for name in CYCLIC_EFFECTIVENESS:
+            k = ratios.get(name)
+            if k is None or not math.isfinite(k):
+                continue
+            if name not in self._param_faults and abs(k - 1.0) > self.param_fault_rel:
+                self._param_faults.add(name)
+                self._after_fault = True
+                self._text(proc, t_s, SEV_WARNING, f"RFC: fault detected ({name} {k:.2f}x nominal)", "fault")
+                self._publish(proc, t_s, "fault")
+            elif name in self._param_faults and abs(k - 1.0) < self.param_clear_rel:
+                self._param_faults.discard(name)
+                self._text(proc, t_s, SEV_INFO, f"RFC: {name} back to {k:.2f}x nominal", "cleared")
 
     def _publish(self, proc, t_s: float, event: str | None) -> None:
         z = getattr(proc, "zenoh", None)

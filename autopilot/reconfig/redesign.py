@@ -4,10 +4,11 @@ same estimates give the same gains whatever the machine's speed."""
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,6 +28,35 @@ class RedesignOutcome:
     check: CheckResult | None = None
 
 
+#: the estimated control-effectiveness entries of the two cyclic inputs (B[a1, lon], B[b1, lat])
+CYCLIC_EFFECTIVENESS = ("A_lon", "B_lat")
+
+
+def normalised_weights(weights: LqrWeights, ratios: dict[str, float], alpha: float = 1.0,
+                       bounds: tuple[float, float] = (0.1, 1.0)) -> LqrWeights:
+    """The LQR weights with the cyclic input weights scaled for a loss of effectiveness:
+    ``R_j' = R_j k_j^(2 alpha)`` with ``k_j`` the estimated / nominal effectiveness of input j
+    (``ratios``: :meth:`EstimatedDesignModel.corrections`; A_lon for lon, B_lat for lat),
+    clipped to ``bounds`` (an *increase* of effectiveness is left to the plain redesign).
+
+    Why: the LQR penalises the servo command, so on a plant whose input column is k B the
+    re-solved gains rise only partly (hover lon, k = 0.2: the gain on pitch x1.6 where x5 would
+    restore the loop, crossover 3.3 -> 1.9 rad/s). With ``R k^2`` the cost is on the produced
+    flapping (k delta) as before, and the design on (A, k B) is exactly the nominal one with
+    K / k: the nominal closed loop and margins, for 1/k the servo travel. ``alpha`` 0: the
+    plain redesign."""
+    if not (math.isfinite(alpha) and alpha > 0.0):
+        return weights
+    r = list(weights.r_input)
+    for j, name in enumerate(CYCLIC_EFFECTIVENESS):
+        k = ratios.get(name)
+        if k is None or not math.isfinite(k) or k <= 0.0:
+            continue
+        k = min(max(k, bounds[0]), bounds[1])
+        r[j] *= k ** (2.0 * min(alpha, 1.0))
+    return replace(weights, r_input=tuple(r))
+
+
 def _finite_model(model: DesignModel, speeds: Sequence[float]) -> str | None:
     for v in speeds:
         a, b = model.linear_at(v)
@@ -37,11 +67,14 @@ def _finite_model(model: DesignModel, speeds: Sequence[float]) -> str | None:
 
 def redesign_job(model: DesignModel, weights: LqrWeights, speeds: Sequence[float],
                  current: Sequence[GainPoint], criteria: Criteria = DEFAULT_CRITERIA,
-                 actuators: ActuatorModel = DEFAULT_ACTUATORS) -> RedesignOutcome:
+                 actuators: ActuatorModel = DEFAULT_ACTUATORS,
+                 healthy: Sequence[GainPoint] | None = None) -> RedesignOutcome:
     """Integral-augmented LQR on ``model`` at ``speeds``, then the §5.5 checks on ``model``
     relative to ``current`` (the gains flying now, checked on the same model): a candidate must
-    be closed-loop stable and no worse than the current controller where that one misses §5.5.
-    Never raises: a CARE failure, a non-finite model or a failed check is a rejection."""
+    be closed-loop stable and no worse than the current controller where that one misses §5.5,
+    or (``healthy``: the nominal schedule, checked on its own model) no worse than the healthy
+    vehicle's loop. Never raises: a CARE failure, a non-finite model or a failed check is a
+    rejection."""
     why = _finite_model(model, speeds)
     if why is not None:
         return RedesignOutcome(None, why)
@@ -50,7 +83,8 @@ def redesign_job(model: DesignModel, weights: LqrWeights, speeds: Sequence[float
     except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
         return RedesignOutcome(None, f"LQR failed: {str(exc)[:60]}")
     baseline = check_design(current, model, criteria, actuators)
-    res = check_design(sched, model, criteria, actuators, baseline=baseline)
+    ref = check_design(healthy, None, criteria, actuators) if healthy else None
+    res = check_design(sched, model, criteria, actuators, baseline=baseline, healthy=ref)
     if not res.ok:
         return RedesignOutcome(None, f"check failed: {res.reasons[0]}", res)
     return RedesignOutcome(tuple(sched), "ok", res)

@@ -185,8 +185,11 @@ def run(args: argparse.Namespace, mission) -> int:
         record = gs.run()
         wall_s = time.monotonic() - t0
     finally:
-        for v in vehicles:
-            v.stop()
+        if vehicles:  # all at once: each stop waits for that vehicle's SITL and autopilot to exit
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(len(vehicles)) as pool:
+                list(pool.map(lambda v: v.stop(), vehicles))
         if transport is not None:
             transport.close()
         if session is not None:

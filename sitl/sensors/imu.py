@@ -11,17 +11,28 @@ samples (white noise, bias random-walk increments and multiplicative noise, 18 n
 sample) and turned into per-sample gain/offset floats, so the per-sample path is plain float
 arithmetic. The draw layout does not depend on the config (a zero sigma still consumes its
 normals), so changing one error source leaves the others' sequences unchanged.
+
+The per-sample arithmetic runs compiled when ``sitl.sensors._imu_c`` is built (setup.py,
+optional; ``XCELL_PURE_PYTHON=1`` or ``Imu(..., compiled=False)`` keep the Python path): the same
+operations in the same order, so the samples are bit-identical (tests/test_sensors_fast.py).
+The blocks are drawn by numpy either way, in the same order.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import scipy.linalg
 
 from sitl.sensors._util import RngLike, as_generator
 from sitl.sensors.config import ImuConfig
+
+try:  # the compiled per-sample path (optional build)
+    from sitl.sensors import _imu_c
+except ImportError:  # pragma: no cover - exercised only without a C compiler
+    _imu_c = None
 
 #: normals per sample in a block: white (g3, a3), bias walk (g3, a3), multiplicative (g3, a3)
 _DRAWS_PER_SAMPLE = 18
@@ -56,9 +67,12 @@ class Imu:
         this IMU's random source (Generator, int seed or SeedSequence). The turn-on biases
         and scale-factor errors are drawn from it at construction (12 normals), then the
         noise blocks.
+    compiled:
+        None (default): the compiled per-sample path when it is built (and ``XCELL_PURE_PYTHON``
+        is not set); False: the Python reference; True: compiled or RuntimeError.
     """
 
-    def __init__(self, config: ImuConfig | None = None, rng: RngLike = 0) -> None:
+    def __init__(self, config: ImuConfig | None = None, rng: RngLike = 0, compiled: bool | None = None) -> None:
         cfg = ImuConfig() if config is None else config
         if cfg.rate_hz <= 0.0 or cfg.block_len < 1:
             raise ValueError("ImuConfig.rate_hz and block_len must be positive")
@@ -130,20 +144,45 @@ class Imu:
         self._iso_started = False
         self._iso_state = [0.0] * 6  # y_p, yd_p, y_q, yd_q, y_r, yd_r
 
+        self._core = None
+        if compiled is None:
+            compiled = _imu_c is not None and os.environ.get("XCELL_PURE_PYTHON", "") in ("", "0")
+        if compiled:
+            if _imu_c is None:
+                raise RuntimeError("sitl.sensors._imu_c is not built (pip install -e . with a C compiler)")
+            iso = self._iso if len(self._iso) == 3 else ((0.0,) * 6,) * 3
+            self._core = _imu_c.ImuCore(self._gmax, self._amax, self._gq, self._giq, self._aq, self._aiq,
+                                        self._vib, self._gv1, self._gv2, self._av1, self._av2,
+                                        self._susp and len(self._iso) == 3, iso)
+            self._core_sample = self._core.sample
+            self.sample = self._sample_c  # the instance's sample() is the compiled one
+
+    @property
+    def compiled(self) -> bool:
+        """True when the samples come from the compiled path."""
+        return self._core is not None
+
+    def _faults_changed(self) -> None:
+        if self._core is not None:
+            self._core.set_faults(self._gfx, self._gfy, self._gfz, self._afx, self._afy, self._afz)
+
     # ------------------------------------------------------------------ faults
     def add_gyro_bias_jump(self, dp_rad_s: float, dq_rad_s: float, dr_rad_s: float) -> None:
         """Fault: add a gyro bias step (body axes, rad/s) from the next sample on (accumulates)."""
         self._gfx += dp_rad_s
         self._gfy += dq_rad_s
         self._gfz += dr_rad_s
+        self._faults_changed()
 
     def set_gyro_fault_bias(self, p_rad_s: float, q_rad_s: float, r_rad_s: float) -> None:
         """Fault: set the injected gyro bias (body axes, rad/s); (0, 0, 0) clears it."""
         self._gfx, self._gfy, self._gfz = float(p_rad_s), float(q_rad_s), float(r_rad_s)
+        self._faults_changed()
 
     def set_accel_fault_bias(self, x_m_s2: float, y_m_s2: float, z_m_s2: float) -> None:
         """Fault: set an injected accelerometer bias (body axes, m/s^2); (0, 0, 0) clears it."""
         self._afx, self._afy, self._afz = float(x_m_s2), float(y_m_s2), float(z_m_s2)
+        self._faults_changed()
 
     @property
     def gyro_fault_bias_rad_s(self) -> tuple[float, float, float]:
@@ -157,9 +196,10 @@ class Imu:
 
     # ------------------------------------------------------------- introspection
     def _bias_now(self) -> np.ndarray:
-        if self._bias_blk is None or self._i == 0:
+        i = self._core.index if self._core is not None else self._i
+        if self._bias_blk is None or i == 0:
             return np.array(self.gyro_turn_on_bias_rad_s + self.accel_turn_on_bias_m_s2)
-        return self._bias_blk[self._i // _STRIDE - 1]
+        return self._bias_blk[i // _STRIDE - 1]
 
     @property
     def gyro_bias_rad_s(self) -> tuple[float, float, float]:
@@ -176,7 +216,7 @@ class Imu:
     @property
     def rotor_phase_rad(self) -> float:
         """Integrated rotor azimuth used for the vibration terms, rad."""
-        return self._rotor_phase_rad
+        return self._core.rotor_phase_rad if self._core is not None else self._rotor_phase_rad
 
     # ------------------------------------------------------------------ blocks
     def _refill(self) -> None:
@@ -192,11 +232,23 @@ class Imu:
         flat[:, 3:6] = offset[:, 0:3]
         flat[:, 6:9] = gain[:, 3:6]
         flat[:, 9:12] = offset[:, 3:6]
+        if self._core is not None:
+            self._core.set_block(flat.reshape(-1))
+            return
         self._blk = flat.ravel().tolist()
         self._i = 0
         self._blk_end = n * _STRIDE
 
     # ------------------------------------------------------------------ sample
+    def _sample_c(self, t_s: float, p_rad_s: float, q_rad_s: float, r_rad_s: float, fx_m_s2: float,
+                  fy_m_s2: float, fz_m_s2: float, omega_rad_s: float = 0.0) -> tuple[float, ...]:
+        """:meth:`sample` on the compiled path (same arguments, same result)."""
+        out = self._core_sample(t_s, p_rad_s, q_rad_s, r_rad_s, fx_m_s2, fy_m_s2, fz_m_s2, omega_rad_s)
+        if out is None:  # the block is used up
+            self._refill()
+            out = self._core_sample(t_s, p_rad_s, q_rad_s, r_rad_s, fx_m_s2, fy_m_s2, fz_m_s2, omega_rad_s)
+        return out
+
     def sample(
         self,
         t_s: float,

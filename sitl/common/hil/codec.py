@@ -63,6 +63,7 @@ autopilot may import it.
 from __future__ import annotations
 
 import math
+import os
 import struct
 from dataclasses import dataclass, fields
 from typing import NamedTuple
@@ -73,6 +74,12 @@ try:  # pymavlink depends on fastcrc; the table fallback keeps this module usabl
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:  # pragma: no cover - exercised only without fastcrc
     _mcrf4xx = None
+try:  # the compiled framing (setup.py, optional): same bytes and messages, a fraction of the cost
+    from sitl.common.hil import _codec_c
+except ImportError:  # pragma: no cover - exercised only without a C compiler
+    _codec_c = None
+if os.environ.get("XCELL_PURE_PYTHON", "") not in ("", "0"):  # as sitl.model.fast: Python only
+    _codec_c = None
 
 DIALECT = mavlink
 
@@ -180,20 +187,33 @@ class _WireFormat:
     ``pack`` (tests/test_hil_codec.py) at a fraction of its cost: one ``struct`` call, one
     CRC call, no message object."""
 
-    __slots__ = ("_pack", "_tail", "_id")
+    __slots__ = ("_pack", "_extra", "_id")
 
     def __init__(self, cls: type) -> None:
         self._pack = struct.Struct(cls.unpacker.format).pack
-        self._tail = bytes((cls.crc_extra,))
+        self._extra = cls.crc_extra
         self._id = cls.id
 
     def frame(self, seq: int, sysid: int, compid: int, *values) -> bytes:
-        payload = self._pack(*values).rstrip(b"\0") or b"\0"
-        mid = self._id
-        head = bytes((len(payload), 0, 0, seq, sysid, compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16))
-        body = head + payload
-        crc = crc16_mcrf4xx(body + self._tail)
-        return b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
+        return _frame(self._pack(*values), seq, sysid, compid, self._id, self._extra)
+
+
+def frame_py(payload: bytes, seq: int, sysid: int, compid: int, msgid: int, crc_extra: int) -> bytes:
+    """The complete unsigned MAVLink 2 frame of a packed ``payload`` (see :class:`_WireFormat`):
+    the Python reference of the compiled ``_codec_c.frame`` (used when it is not built)."""
+    payload = payload.rstrip(b"\0") or b"\0"
+    head = bytes((len(payload), 0, 0, seq, sysid, compid, msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16))
+    body = head + payload
+    crc = crc16_mcrf4xx(body + bytes((crc_extra,)))
+    return b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
+
+
+#: frame(payload, seq, sysid, compid, msgid, crc_extra) -> bytes: compiled when built
+_frame = _codec_c.frame if _codec_c is not None else frame_py
+#: split(datagram, crc_extras) -> [(msgid, sysid, compid, payload), ...] when the datagram is
+#: exactly a run of CRC-valid MAVLink 2 frames of known messages, else None (compiled only;
+#: without it feed() keeps its Python single-frame check and general scan)
+_split = _codec_c.split if _codec_c is not None else None
 
 
 _WF_HIL_SENSOR = _WireFormat(mavlink.MAVLink_hil_sensor_message)
@@ -598,12 +618,23 @@ class _DatagramReceiver:
             stats.malformed += 1
             return []
         out: list = []
-        n = len(data)
         crc_extras = _CRC_EXTRA
+        split = _split
+        if split is not None:
+            # compiled: a datagram that is exactly a run of valid MAVLink 2 frames (what both
+            # sides send); anything else takes the general scan below (its error accounting)
+            got = split(data, crc_extras)
+            if got is not None:
+                stats.frames += len(got)
+                dispatch = self._dispatch
+                for msgid, sysid, compid, payload in got:
+                    dispatch(msgid, sysid, compid, payload, out)
+                return out
+        n = len(data)
         crc = crc16_mcrf4xx
         # the common datagram: exactly one unsigned MAVLink 2 frame (what both sides send);
         # anything else, or a failed check, takes the general scan below
-        if n >= 12 and data[0] == _STX_V2 and not data[2] and n == 12 + data[1]:
+        if split is None and n >= 12 and data[0] == _STX_V2 and not data[2] and n == 12 + data[1]:
             msgid = data[7] | (data[8] << 8) | (data[9] << 16)
             extra = crc_extras.get(msgid)
             if extra is not None and crc(bytes((extra,)), crc(data[1:n - 2])) == data[n - 2] | (data[n - 1] << 8):
