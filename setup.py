@@ -44,5 +44,12 @@ setup(
             extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
             optional=True,
         ),
+        # the rotor-state observer's step (autopilot/observer/observer.py stays the reference)
+        Extension(
+            "autopilot.observer._observer_c",
+            ["autopilot/observer/_observer_c.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
+            optional=True,
+        ),
     ]
 )

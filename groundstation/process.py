@@ -384,7 +384,9 @@ class GroundStation:
         return self.record
 
     def _release_returning(self, tick: int, t_s: float) -> None:
-        """A returning vehicle's heartbeat and release max(tick, its own tick) (module doc)."""
+        """Each returning vehicle's heartbeat, origin request (until a fresh one came) and release
+        (module doc: the fleet's tick while it is behind, ahead of its own tick once its clock ran
+        past every release)."""
         for s, r in sorted(self.returning.items()):
             ses = self.sessions[s]
             fresh = ses.origins_seen > r.origins_seen  # else ask again: a restarted autopilot may have a new one

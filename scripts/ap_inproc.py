@@ -261,7 +261,8 @@ def fly(sim_s: float = 20.0, seed: int = 0, id_enable: int = 0, alt_m: float = 5
         proc = AutopilotProcess(instance, gcs_factory=gcs_factory, log=lambda m: None)
         if not spin:
             proc.spin_s = 0.0  # (a baseline loop without the attribute spins as it did)
-        out["kernels"] = {"navigation": proc.nav.backend, "controller": proc.flight.ctl.backend}
+        out["kernels"] = {"navigation": proc.nav.backend, "controller": proc.flight.ctl.backend,
+                          "observer": getattr(getattr(proc.estimation, "observer", None), "backend", None)}
         if proc.gcs is not None:
             proc.services.registry.set("XC_ID_ENABLE", float(id_enable))
         else:

@@ -182,9 +182,13 @@ def main(argv: list[str] | None = None) -> int:
           f"load {info['loadavg_start']}, {info['date_utc']}")
     bound = (timeout_a if args.part in ("a", "both") else 0.0) + \
         ((args.max_n - args.min_n + 1) * timeout_b if args.part in ("b", "both") else 0.0)
-    print(f"inputs: part {args.part}, transport {args.transport}, (a) {args.count} vehicles "
-          f"{Path(args.mission).name} mission {args.seconds or 'whole'} s; (b) N = {args.min_n}..{args.max_n}, "
-          f"{sec_b:g} s of mission each; at most {bound / 60:.0f} min wall", flush=True)
+    parts = []
+    if args.part in ("a", "both"):
+        parts.append(f"(a) {args.count} vehicles, {Path(args.mission).name}, "
+                     f"{f'{args.seconds:g} s of mission' if args.seconds else 'the whole mission'}")
+    if args.part in ("b", "both"):
+        parts.append(f"(b) N = {args.min_n}..{args.max_n}, {sec_b:g} s of mission each")
+    print(f"inputs: transport {args.transport}; {'; '.join(parts)}; at most {bound / 60:.0f} min wall", flush=True)
     out: dict = {"machine": info, "a": None, "b": []}
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         tmp = Path(tmp)

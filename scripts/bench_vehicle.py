@@ -59,7 +59,7 @@ the benchmark starts is stopped (terminate, then kill) before it exits.
 ``--quick`` (the smoke test): take-off 2 m, 1 s hover, 10 m leg, fleet 1,2 on the ground.
 
 Usage: ``.venv/bin/python scripts/bench_vehicle.py [--fleet 1,2,4,6,8] [--hover-seconds 60]
-[--fleet-hover-seconds 20] [--fleet-ground] [--profile-seconds 10] [--skip-flight]
+[--fleet-hover-seconds 20] [--fleet-ground] [--profile-seconds 10] [--stages-seconds 10] [--skip-flight]
 [--skip-fleet] [--wait-quiet 120] [--base-instance 80] [--json] [--quick] [--strict]``.
 """
 

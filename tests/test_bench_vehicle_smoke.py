@@ -138,7 +138,7 @@ def test_autopilot_stages_add_up(report):
     st = report["stages"]
     assert st["ok"] is True, st.get("error")
     staged = st["staged"]
-    assert staged["kernels"] == {"navigation": "c", "controller": "c"}
+    assert staged["kernels"] == {"navigation": "c", "controller": "c", "observer": "c"}
     assert staged["steps"] > 500 and _positive_finite(staged["cpu_us_per_step"])
     us, calls = staged["stages_us"], staged["stage_calls_per_step"]
     for key in ("socket_io", "hil_decode", "ekf_predict", "ekf_updates", "flight_core", "mavlink_services",

@@ -110,12 +110,22 @@ def test_same_summary_at_speedup_0_and_1(head_on_runs):
         rc, out, summary, d = head_on_runs[speedup]
         assert rc == 0 and summary is not None, f"{out[-3000:]}\n{vehicle_errors(d)}"
         results[speedup] = summary
-    a, b = (comparable(results[s]) for s in (0.0, 1.0))
-    for s in (a, b):
-        s.pop("vehicles")
-        s.pop("min_separation_pair")
+    a, b = (_in_sysid_order(comparable(results[s])) for s in (0.0, 1.0))
     assert a == b
     assert results[1.0]["wall_s"] > 0.8 * results[1.0]["sim_s"] - 30  # really paced (startup aside)
+
+
+def _in_sysid_order(summary: dict) -> dict:
+    """The summary without its system ids, which differ between the two runs (each fleet has its
+    own free instance numbers): the ``vehicles`` list and the closest pair dropped, every table
+    keyed by system id (e.g. ``autopilot_restarts``) as a list in system-id order."""
+    s = dict(summary)
+    ids = sorted(str(v) for v in s.pop("vehicles"))
+    s.pop("min_separation_pair")
+    for key, value in s.items():
+        if isinstance(value, dict) and value and sorted(value) == ids:
+            s[key] = [value[k] for k in sorted(value, key=int)]
+    return s
 
 
 BAD = {

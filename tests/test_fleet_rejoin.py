@@ -9,7 +9,8 @@ time (lockstep), so it stops delivering its tick state and is declared lost afte
 ``--loss-timeout`` wall seconds. The first vehicle flies on alone (the leader moves east). At
 the first progress line 3 s of sim time after the loss the autopilot gets SIGCONT: it catches
 up with the fleet clock, is re-admitted, and the last step can only be reached with it in its
-slot.
+slot. The slow case kills the autopilot instead: ``xcell-vehicle`` restarts it, and the
+restarted autopilot is taken back the same way.
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ LOSS_TIMEOUT_WALL_S = 3.0
 AWAY_AFTER_LOSS_S = 3.0
 SIM_TIME = re.compile(r"\[fleet\] t=\s*([0-9.]+) s")
 
-#: step 0: line abreast at the homes (reached at once); step 1: the leader moves 24 m east at
-#: 1.5 m/s (16 s of sim time for the vehicle that is gone and comes back)
+#: step 0: line abreast at the homes (reached at once); step 1: the leader moves 18 m east at
+#: 1.5 m/s (12 s of sim time for the vehicle that is gone and comes back)
+LEADER_MOVES_S = 12.0
 MISSION = """
 [mission]
 name = "rejoin"
@@ -47,7 +49,7 @@ heading_deg = 0.0
 
 [[step]]
 formation = "line"
-leader = [0.0, 24.0, 8.0]
+leader = [0.0, 18.0, 8.0]
 heading_deg = 0.0
 leader_speed = 1.5
 """
@@ -120,15 +122,16 @@ def fly_and_check(tmp_path, transport: str, away_s: float = AWAY_AFTER_LOSS_S) -
     log = json.loads((tmp_path / "report" / "fleet_log.json").read_text())
     f_min, r_sav = summary["f_min_m"], summary["r_sav_m"]
 
-    # reported lost, then taken back: one loss of the frozen vehicle, for silence, with its rejoin
+    # reported lost, then taken back: the frozen vehicle's loss, for silence, with its rejoin (a later
+    # loss of any vehicle - a tick slower than the loss timeout on a loaded machine - must end in a
+    # rejoin too, below)
     mine = [e for e in summary["vehicles_lost"] if e["sysid"] == sid]
-    assert len(mine) == 1, (summary["vehicles_lost"], out[-3000:])
+    assert mine, (summary["vehicles_lost"], out[-3000:])
     loss = mine[0]
     assert "no state" in loss["reason"], loss
     assert loss["rejoined_t_s"] is not None and loss["rejoined_t_s"] >= resumed[0], (loss, resumed, out[-3000:])
     assert loss["in_slot_t_s"] is not None and loss["in_slot_t_s"] >= loss["rejoined_t_s"], loss
     assert f"vehicle {sid} REJOINED" in out and f"vehicle {sid} LOST" in out
-    # any other loss (a slow tick on a loaded machine) must have ended in a rejoin too
     assert all(e["rejoined_t_s"] is not None for e in summary["vehicles_lost"]), summary["vehicles_lost"]
     assert summary["result"] == "completed", out[-3000:]
     assert rc == 0, out[-2000:]
@@ -157,7 +160,7 @@ def fly_and_check(tmp_path, transport: str, away_s: float = AWAY_AFTER_LOSS_S) -
     moved = max(float(np.linalg.norm(at(s, loss["rejoined_t_s"]) - at(s, loss["t_s"]))) for s in others)
     sim_away = loss["rejoined_t_s"] - loss["t_s"]
     # the leader moves at 1.5 m/s: the other vehicle followed it while this one was gone
-    assert moved > 0.5 * 1.5 * min(sim_away, 16.0) - 1.0, (moved, sim_away)
+    assert moved > 0.5 * 1.5 * min(sim_away, LEADER_MOVES_S) - 1.0, (moved, sim_away)
     # truth: nobody came within 0.5 r_sav of anybody (the lost one's last position included)
     assert summary["min_separation_m"] >= 0.5 * r_sav, summary["min_separation_m"]
     # truth: it really was back in its slot - at the tick the ground station saw it within F_min
@@ -221,3 +224,24 @@ def test_crashed_autopilot_restarted_by_its_vehicle_flies_its_slot_again(tmp_pat
     here = np.array([np.interp(log["mission_t_s"][k], t_truth, p_truth[:, i]) for i in range(3)])
     err = float(np.linalg.norm(here - np.asarray(log["slots_ned_m"][k][str(sid)])))
     assert err <= summary["f_min_m"] + 0.5, err  # 0.5 m: the navigation filter's position error budget
+
+
+def test_loss_episodes_pair_each_loss_with_its_rejoin_and_the_first_tick_back_in_slot():
+    """summary.json ``vehicles_lost`` (groundstation/report.py): one entry per loss, in time order,
+    with the rejoin that ended it and the first mission tick after it within F_min (pure)."""
+    from groundstation.process import FleetRecord
+    from groundstation.report import loss_episodes
+
+    rec = FleetRecord(sysids=[1, 2, 3])
+    rec.events = [{"t_s": 3.0, "type": "vehicle_lost", "sysid": 1, "reason": "no state"},
+                  {"t_s": 4.0, "type": "vehicle_rejoined", "sysid": 1},
+                  {"t_s": 5.0, "type": "vehicle_lost", "sysid": 2, "reason": "liveliness token gone"},
+                  {"t_s": 8.0, "type": "vehicle_rejoined", "sysid": 2},
+                  {"t_s": 12.0, "type": "vehicle_lost", "sysid": 2, "reason": "vehicle process exited"}]
+    rec.lost = {2: 12.0, 3: 1.0}  # 3: an older record without the event
+    rec.mission_t_s = [7.0, 8.0, 9.0, 10.0]
+    rec.slot_error_m = [{1: 0.5, 2: 9.0}, {1: 0.5, 2: 4.0}, {1: 0.5, 2: 1.9}, {1: 0.5, 2: 0.5}]
+    out = loss_episodes(rec, f_min_m=2.0)
+    assert [(e["sysid"], e["t_s"], e["rejoined_t_s"], e["in_slot_t_s"]) for e in out] == [
+        (3, 1.0, None, None), (1, 3.0, 4.0, 7.0), (2, 5.0, 8.0, 9.0), (2, 12.0, None, None)]
+    assert out[2]["reason"] == "liveliness token gone" and out[3]["reason"] == "vehicle process exited"

@@ -63,7 +63,7 @@ def test_the_excitation_waits_for_a_steady_hover_and_stops_at_once():
     assert ex.events[-1][1:] == ("abort", "lon", "hover ended")
 
     ex.request((2,), "fault")
-    _, inj = run(ex, 10.0, 20.0, euler=lambda t: (0.3, 0.0, 0.0) if t > 12.5 else LEVEL)
+    _, inj = run(ex, 10.0, 20.0, euler=lambda t: (0.4, 0.0, 0.0) if t > 12.5 else LEVEL)
     assert ex.events[-1][1:] == ("abort", "lat", "attitude limit") and not ex.busy
 
 

@@ -99,6 +99,8 @@ class Controller:
             old = (np.array(self._K), np.array(self._Ki), np.array(self._d0), self._last_speed)
         self.schedule = sorted(schedule, key=lambda g: g.speed_m_s)
         self._speeds = np.array([g.speed_m_s for g in self.schedule])
+        # the bounds as Python floats: _select runs every step (numpy scalars are slow there)
+        self._speed_lo, self._speed_hi = float(self._speeds[0]), float(self._speeds[-1])
         self._cache_key = None
         self._point = None
         self._select(0.0 if old is None else old[3])
@@ -125,7 +127,7 @@ class Controller:
 
     def _select(self, speed: float) -> None:
         self._last_speed = speed
-        key = round(min(max(speed, self._speeds[0]), self._speeds[-1]) / self._step)
+        key = round(min(max(speed, self._speed_lo), self._speed_hi) / self._step)
         if key == self._cache_key:
             return
         self._cache_key = key

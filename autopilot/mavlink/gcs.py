@@ -21,7 +21,8 @@ drains), drains ``status.statustexts`` into
 STATUSTEXT on every link, sends the telemetry due on each link and flushes.  Everything is
 scheduled on the sim time passed in; nothing reads a clock.
 
-Routing: replies to a request go to the link it came on; service output produced later
+Routing: replies to a request go to the link it came on (PARAM_VALUE answering a
+PARAM_REQUEST_READ too; the PARAM_VALUE of a PARAM_SET goes to every link); service output produced later
 (``tick``: mission upload retries) goes to the link its target system/component was last
 heard on; messages without target fields (PARAM_VALUE, STATUSTEXT, MISSION_CURRENT,
 HOME_POSITION) go to every link.  Our own messages echoed back by a router are ignored.
@@ -241,7 +242,15 @@ class GcsServer:
                 if mtype == "PARAM_REQUEST_LIST" and addressed_to(msg, self.system_id,
                                                                   self.component_id):
                     texts.extend((MAV.MAV_SEVERITY_INFO, t) for t in self.banner)
-                for m in self.params.handle(msg, now):
+                replies = self.params.handle(msg, now)
+                if mtype == "PARAM_REQUEST_READ":
+                    # a read is answered on its link only (ArduPilot: on the requesting
+                    # channel); a set's new value goes to every link. Broadcasting reads would
+                    # let one link's requests multiply into every link's output
+                    for m in replies:
+                        link.send_message(m, now)
+                    return
+                for m in replies:
                     self._route(m, now, link)
                 return
             if mtype in self._mission_types:

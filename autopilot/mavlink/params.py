@@ -715,9 +715,11 @@ STANDARD_PARAM_TABLE: tuple[tuple, ...] = (
      "triggers an LQR redesign in XC_RFC_MODE 1 (after a detected fault: a fifth of it)"),
     ("XC_RFC_EXCITE", I8, 1, 0, 2, "", "Automatic excitation for the redesign (closed-loop 3211 "
      "of XC_RFC_EXC_MAG on one axis at a time, only in a steady hover, stopped at once by a "
-     "manoeuvre, a mode change or 0.2 rad of tilt): 0 off, 1 after a detected fault on the axes "
-     "it points to (in XC_RFC_MODE 1 only), 2 also every XC_RFC_EXC_PER s of hover on both "
-     "cyclic axes (any mode: a cyclic loss of effectiveness is then detected from the estimates)",
+     "manoeuvre, a mode change or 0.35 rad of tilt): 0 off, 1 after a detected fault on the axes "
+     "it points to or a hover position error above 1.5 m (in XC_RFC_MODE 1 only), 2 also every "
+     "XC_RFC_EXC_PER s of hover on both cyclic axes (any mode: a cyclic loss of effectiveness is "
+     "then detected from the estimates). With it on, the redesign takes the cyclic "
+     "effectiveness from the excitation, not from the identification's tables",
      {"values": {0: "Off", 1: "After a fault", 2: "After a fault and periodically"}}),
     ("XC_RFC_EXC_MAG", F, 0.005, 0.002, 0.05, "rad", "Magnitude of the automatic 3211 (blade "
      "pitch; 0.2 s units: a 1.4 s multistep)"),

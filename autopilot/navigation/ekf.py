@@ -64,6 +64,11 @@ from the mean rate, the accelerometer bias along gravity from the specific-force
 position from the mean GPS fix and the baro datum. The initial covariance carries the exact
 correlation of tilt (and, through the dip, heading) with the unobservable horizontal
 accelerometer bias. ``aligned`` turns true once the covariance is below the configured bounds.
+
+*Compiled kernels* (:mod:`autopilot.navigation._ekf_c`, optional, ``backend`` of
+:class:`NavFilter`): the strapdown step, the covariance propagation and the baro, mag and GPS
+covariance updates in C; everything else, and the reference of those, is the Python below
+(tests/test_navigation_fast.py states the agreement).
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ preallocated arrays.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -24,6 +25,15 @@ import numpy as np
 
 from .models import I_A1, I_B1, N_X, N_Y
 from .schedule import ObserverSchedule, interpolate
+
+try:
+    from . import _observer_c
+except ImportError:  # not built (no compiler at install time): the Python reference runs
+    _observer_c = None
+
+#: ``XCELL_PURE_PYTHON=1`` (the switch of every compiled path): new observers run the Python
+#: reference
+PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
 
 #: servo position-state indices (lon, lat, col, ped) in the observer state
 _SERVO_Z = (10, 13, 16, 19)
@@ -49,7 +59,25 @@ class ObserverEstimate:
 class RotorStateObserver:
     """Steady-state Kalman observer of a1, b1 (see module docstring)."""
 
-    def __init__(self, schedule: ObserverSchedule, schedule_step_m_s: float = 0.25) -> None:
+    def __init__(self, schedule: ObserverSchedule, schedule_step_m_s: float = 0.25,
+                 backend: str = "auto") -> None:
+        """``backend``: ``"c"`` the compiled step (:mod:`autopilot.observer._observer_c`;
+        ValueError when not built), ``"python"`` the numpy reference in :meth:`update`,
+        ``"auto"`` (default) the compiled step when built and ``XCELL_PURE_PYTHON`` is not
+        set. The matrix products sum in another order than numpy's BLAS: agreement to
+        rounding (tests/test_observer_fast.py)."""
+        if backend == "auto":
+            backend = "c" if _observer_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
+        if backend not in ("c", "python"):
+            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
+        if backend == "c" and _observer_c is None:
+            raise ValueError("backend 'c': the extension autopilot.observer._observer_c is not built")
+        #: the implementation of the step, "c" or "python"
+        self.backend = backend
+        self._obs_step = _observer_c.obs_step if backend == "c" else None
+        self._speeds_of: ObserverSchedule | None = None
+        self._at_rest = False  # x and nu are zero and the estimate is trim (reset() is a no-op)
+        self._speeds: tuple[float, ...] = ()
         self.schedule = schedule
         self.dt_s = schedule.dt_s
         self._step = schedule_step_m_s
@@ -65,16 +93,24 @@ class RotorStateObserver:
         self.steps = 0
 
     def reset(self) -> None:
-        """Back to trim (x = 0): on the ground, after a time jump or invalid input."""
+        """Back to trim (x = 0): on the ground, after a time jump or invalid input. Called
+        every step on the ground: a second reset with nothing in between does nothing."""
+        if self._at_rest:
+            return
         self._x[:] = 0.0
         self._nu[:] = 0.0
         self._set_estimate()
+        self._at_rest = True
 
     def _select(self, speed: float) -> None:
-        sp = self.schedule.speeds_m_s
+        sched = self.schedule
+        if sched is not self._speeds_of:  # (speeds_m_s builds a tuple: once per schedule)
+            self._speeds_of, self._speeds = sched, sched.speeds_m_s
+        sp = self._speeds
         key = round(min(max(speed, sp[0]), sp[-1]) / self._step)
         if key == self._key:
             return
+        self._at_rest = False  # a new trim moves x and the estimate
         s = key * self._step
         a_d, b_d, c1, gain, x_trim, d_trim, y_trim = interpolate(self.schedule, s)
         if self._key is not None:  # keep the absolute estimate continuous across trims
@@ -86,6 +122,9 @@ class RotorStateObserver:
                 self._x[_SERVO_Y[ch]] += dd[ch]
         self._key = key
         self._speed = s
+        if self._obs_step is not None:  # the compiled step reads contiguous float64 arrays
+            a_d, b_d, c1, gain = (np.ascontiguousarray(m, dtype=float) for m in (a_d, b_d, c1, gain))
+            y_trim = np.ascontiguousarray(y_trim, dtype=float)
         self._A, self._B, self._C1, self._L = a_d, b_d, c1, gain
         self._x_trim, self._d_trim, self._y_trim = x_trim, d_trim, y_trim
 
@@ -124,6 +163,16 @@ class RotorStateObserver:
         d = self._d_trim
         du[0], du[1], du[2], du[3] = (delta_cmd_rad[0] - d[0], delta_cmd_rad[1] - d[1],
                                       delta_cmd_rad[2] - d[2], delta_cmd_rad[3] - d[3])
+        step = self._obs_step
+        if step is not None:
+            if not step(self._A, self._B, self._C1, self._L, self._x, self._xp, self._nu, y,
+                        self._y_trim, du):  # a non-finite input: nothing written
+                self.reset()
+                return self.est
+            self.steps += 1
+            self._at_rest = False
+            self._set_estimate()
+            return self.est
         if not (math.isfinite(float(y.sum())) and math.isfinite(float(du.sum()))):
             self.reset()
             return self.est
@@ -136,6 +185,7 @@ class RotorStateObserver:
         np.dot(self._L, self._nu, out=self._x)
         self._x += xp
         self.steps += 1
+        self._at_rest = False
         self._set_estimate()
         return self.est
 

@@ -7,8 +7,9 @@ effectiveness the live A_lon moved only to ~0.8x nominal in 20 s, and a redesign
 model cannot compensate what the estimates do not show. A 3211 of 0.01 rad on one cyclic
 axis identifies A_lon / B_lat to a few per cent (issue 10 note: A_lon -3.4 % in hover).
 
-Policy (``policy``): 0 off; 1 after a detected fault, on the axes the faulted residual points
-to (:data:`AXES_OF_CHANNEL`); 2 the same, and periodically every ``period_s`` of steady hover
+Policy (``policy``): 0 off; 1 after an unexplained residual -- a detected fault, on the axes
+the faulted residual points to (:data:`AXES_OF_CHANNEL`), or a hover position error (the
+manager requests both cyclic axes); 2 the same, and periodically every ``period_s`` of steady hover
 on both cyclic axes (a loss of cyclic effectiveness does not show in the hover residuals: the
 periodic run is what detects it, through the estimate moving away from nominal).
 
@@ -31,7 +32,7 @@ from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from autopilot.sysid import AXIS_NAMES, MAX_MAGNITUDE, Manoeuvre, SystemIdConfig
+from autopilot.sysid import ABORT_TILT_RAD, AXIS_NAMES, MAX_MAGNITUDE, Manoeuvre, SystemIdConfig
 
 #: SYSTEMID axes (1 lon, 2 lat, 3 col, 4 ped) a faulted residual channel points to; the
 #: monitor's channels are p q r f_x f_y f_z, then the same six as power features
@@ -51,10 +52,15 @@ class ExcitationConfig:
     t_unit_s: float = 0.2
     settle_s: float = 1.0
     fade_s: float = 1.0
-    abort_tilt_rad: float = 0.2
+    #: the SYSTEMID bound (autopilot.sysid.ABORT_TILT_RAD, 20 deg): a vehicle that a cyclic
+    #: loss of effectiveness has set oscillating must still be measurable
+    abort_tilt_rad: float = ABORT_TILT_RAD
     #: a run starts below this ground speed and is stopped above ``continue_factor`` x it
-    max_speed_m_s: float = 1.0
+    max_speed_m_s: float = 2.0
     continue_factor: float = 2.5
+    #: guidance acceleration above which the hover is a manoeuvre (m/s^2; the legs accelerate
+    #: at WPNAV_ACCEL 2.5 m/s^2, a position hold correcting a 1-2 m error asks ~1 m/s^2)
+    manoeuvre_acc_m_s2: float = 2.0
 
     def problems(self) -> list[str]:
         out = []

@@ -97,6 +97,12 @@ class Reconfigurator:
         self.manoeuvre_hold_s = 2.0  # ... and for this long after
         self._manoeuvre_until = 0.0
         self._excite_hold_until = 0.0
+        self._leg_until = 0.0  # the excitation's own manoeuvre hold (its threshold is higher)
+        #: a steady-hover position error above this (m) is an unexplained residual: excite
+        #: (healthy and lon 50 %-effective hovers stay below 0.6 m in the campaign)
+        self.hover_error_m = 1.5
+        self.hover_error_holdoff_s = 10.0
+        self._hover_error_next_t = 0.0
         self._after_fault = False
         self._live = None
         self._flight = None
@@ -125,7 +131,15 @@ class Reconfigurator:
 
     # ------------------------------------------------------------------ inputs
     def on_table(self, table, speed_m_s: float) -> None:
-        """An identification table applied at flight speed ``speed_m_s``."""
+        """An identification table applied at flight speed ``speed_m_s``. With the automatic
+        excitation on (``XC_RFC_EXCITE`` > 0) the tables are not used: the design model takes
+        the cyclic effectiveness from the excitation's own estimate only (effectiveness.py).
+        In closed-loop flight the tables' entries are biased (N_dr 0.19x nominal when healthy;
+        after a lon loss of effectiveness, M_a1 0.45x, A_lon 0.85x where the truth is 1x, 0.2x),
+        and a redesign on them was refused as unstable three times in the lon 80 % flight,
+        holding off the redesign on the measured effectiveness."""
+        if self._excite_cfg.policy > 0:
+            return
         self.estimated.update(table, speed_m_s)
 
     def _register(self, proc) -> None:
@@ -304,13 +318,16 @@ class Reconfigurator:
             return
         nav = fl.nav
         steady = (fl.armed and not fl.landed and fl.phase == "fly" and fl.mode in EXCITE_MODES
-                  and not fl.sysid.active and nav is not None and t_s >= self._manoeuvre_until
+                  and not fl.sysid.active and nav is not None and t_s >= self._leg_until
                   and math.hypot(nav.vel_ned_m_s[0], nav.vel_ned_m_s[1])
                   < cfg.max_speed_m_s * (cfg.continue_factor if self.excite.active else 1.0))
         acc = getattr(fl, "_acc_ff", (0.0, 0.0, 0.0))
-        if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > self.manoeuvre_acc_m_s2 \
+        if max(abs(acc[0]), abs(acc[1]), abs(acc[2])) > cfg.manoeuvre_acc_m_s2 \
                 or getattr(fl, "_turning_to_track", False):
+            self._leg_until = t_s + self.manoeuvre_hold_s
             steady = False  # a leg is starting: never excite on top of it
+        if steady and not self.excite.busy and t_s >= self._hover_error_next_t:
+            self._hover_error_trigger(t_s, fl, nav)
         n = len(self.excite.events)
         self.excite.update(t_s, steady, nav.euler_rad if nav is not None else (0.0, 0.0, 0.0))
         for t, what, axis, why in self.excite.events[n:]:
@@ -326,6 +343,23 @@ class Reconfigurator:
                 self._iv_finish(proc, t_s)
         if self._iv is not None and self.excite.active and nav is not None:
             self._iv_step(t_s, fl, nav)
+
+    def _hover_error_trigger(self, t_s: float, fl, nav) -> None:
+        """An unexplained residual: in a steady hover the position error to the hold point
+        exceeds ``hover_error_m``. Both cyclic axes are excited, the one along the larger
+        body-axis error first (a lat loss of effectiveness diverges in ~10 s: SITL, 80 %)."""
+        tgt = getattr(fl, "target_ned", None)
+        if tgt is None:
+            return
+        pos = nav.pos_ned_m
+        dn, de = pos[0] - tgt[0], pos[1] - tgt[1]
+        if math.hypot(dn, de) < self.hover_error_m:
+            return
+        psi = nav.euler_rad[2]
+        fwd = dn * math.cos(psi) + de * math.sin(psi)
+        right = -dn * math.sin(psi) + de * math.cos(psi)
+        self._hover_error_next_t = t_s + self.hover_error_holdoff_s
+        self.excite.request((1, 2) if abs(fwd) >= abs(right) else (2, 1), "hover error")
 
     def _iv_start(self, t_s: float) -> None:
         m = self.excite.manoeuvre
@@ -372,6 +406,7 @@ class Reconfigurator:
         if not ok:
             return
         self.effectiveness.append((t_s, res.name, res.ratio, res.ci95))
+        self._holdoff_until = min(self._holdoff_until, t_s)  # new evidence ends a rejection hold-off
         flap = "M_a1" if res.name == "A_lon" else "L_b1"
         self.estimated.pin({res.name: res.ratio, flap: 1.0})
 
