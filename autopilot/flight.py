@@ -81,7 +81,7 @@ class FlightParams:
     # reconfigurable control (XC_RFC_*; autopilot/reconfig/)
     rfc_mode: float = 0.0  # 0 fixed gains, 1 LQR redesign, 2 NN-RFC
     rfc_threshold: float = 0.1  # relative model change that triggers a redesign
-    rfc_excite: float = 0.0  # XC_RFC_EXCITE: 0 off, 1 after a detected fault, 2 also periodically
+    rfc_excite: float = 1.0  # XC_RFC_EXCITE: 0 off, 1 after a fault or hover error (mode 1), 2 also periodically
     rfc_exc_magnitude: float = 0.005  # XC_RFC_EXC_MAG (rad)
     rfc_exc_period_s: float = 20.0  # XC_RFC_EXC_PER (s of steady hover)
     rfc_rnorm: float = 1.0  # XC_RFC_RNORM: 0..1, exponent of the effectiveness normalisation of R
@@ -128,6 +128,9 @@ class FlightCore:
         self._prev_vel_ref = None
         self._acc_ff = [0.0, 0.0, 0.0]
         self._turning_to_track = False
+        #: (t, (u, v, w)): the navigation velocity in body axes (m/s) of the flying step at sim
+        #: time t (the estimation hook reuses it instead of rotating again)
+        self.vel_body_at: tuple[float, tuple[float, float, float]] | None = None
         #: why the fuel forbids arming (set by the process from the fuel gauge), or None
         self.fuel_prearm: str | None = None
         from autopilot.sysid import SystemIdMode
@@ -456,6 +459,7 @@ class FlightCore:
         u_m = ct * cp * v[0] + ct * sp * v[1] - st * v[2]
         v_m = (sf * st * cp - cf * sp) * v[0] + (sf * st * sp + cf * cp) * v[1] + sf * ct * v[2]
         w_m = (cf * st * cp + sf * sp) * v[0] + (cf * st * sp - sf * cp) * v[1] + cf * ct * v[2]
+        self.vel_body_at = (t, (u_m, v_m, w_m))
         airborne = not self.landed
         sched = max(0.0, min(20.0, math.hypot(vn, ve) if ub > 0 else 0.0))
         an, ae = self._acc_ff[0], self._acc_ff[1]

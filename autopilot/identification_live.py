@@ -463,13 +463,17 @@ class EstimationHook:
             self.observer.reset()
             return
         euler = flight.nav.euler_rad
-        vn, ve, vd = nav.vel_ned_m_s
-        sf, cf = math.sin(euler[0]), math.cos(euler[0])
-        st, ct = math.sin(euler[1]), math.cos(euler[1])
-        sp, cp = math.sin(euler[2]), math.cos(euler[2])
-        u = ct * cp * vn + ct * sp * ve - st * vd
-        v = (sf * st * cp - cf * sp) * vn + (sf * st * sp + cf * cp) * ve + sf * ct * vd
-        w = (cf * st * cp + sf * sp) * vn + (cf * st * sp - sf * cp) * ve + cf * ct * vd
+        vb = getattr(flight, "vel_body_at", None)
+        if vb is not None and vb[0] == t_s:  # the flight core rotated the same velocity this step
+            u, v, w = vb[1]
+        else:
+            vn, ve, vd = nav.vel_ned_m_s
+            sf, cf = math.sin(euler[0]), math.cos(euler[0])
+            st, ct = math.sin(euler[1]), math.cos(euler[1])
+            sp, cp = math.sin(euler[2]), math.cos(euler[2])
+            u = ct * cp * vn + ct * sp * ve - st * vd
+            v = (sf * st * cp - cf * sp) * vn + (sf * st * sp + cf * cp) * ve + sf * ct * vd
+            w = (cf * st * cp + sf * sp) * vn + (cf * st * sp - sf * cp) * ve + cf * ct * vd
         g = nav.body_rate_rad_s
         fa, b = nav._last_accel, nav._bias  # the filter's newest specific force and its bias
         acc = (fa[0] - b[3], fa[1] - b[4], fa[2] - b[5])

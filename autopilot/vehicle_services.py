@@ -10,7 +10,10 @@ saved atomically, keeps the flight core's tunables in step with the parameters, 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
+
+from pymavlink.dialects.v20.common import MAV_SEVERITY_ERROR
 
 from autopilot.flight import FlightParams
 from autopilot.mavlink.gcs import GcsServer
@@ -130,11 +133,20 @@ class VehicleServices:
         self.registry = standard_registry(system_id=instance + 1)
         self.param_file = ParamFile(self.dir / "params.json")
         self.param_report = self.param_file.load_into(self.registry)
-        self.param_file.attach(self.registry)
+        #: called with a text when a parameter or mission save fails (the GCS sets it to a
+        #: STATUSTEXT sender); until then failures are only logged
+        self.on_save_error: Callable[[str], None] | None = None
+        self.save_errors = 0
+        self.param_file.attach(self.registry, on_error=self._save_failed)
         self.missions = MissionStore()
         self.mission_storage = MissionStorage(self.dir / "missions")
         self.mission_report = self.mission_storage.load_into(self.missions)
-        self.mission_storage.attach(self.missions)
+        self.mission_storage.attach(self.missions, on_error=self._save_failed)
+
+    def _save_failed(self, text: str) -> None:
+        self.save_errors += 1
+        if self.on_save_error is not None:
+            self.on_save_error(text)
 
 
 def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path | None,
@@ -169,6 +181,7 @@ def make_gcs_factory(instance: int, state_dir: str | Path, log_dir: str | Path |
         gcs = GcsServer(instance, proc.vehicle, services.registry, services.missions, log_dir,
                         extra_urls=urls, reboot_cb=proc.request_reboot)
         attach_signing(gcs, services.dir)  # MAVLink 2 signing key: services.dir/signing.json
+        services.on_save_error = lambda text: gcs.send_statustext(MAV_SEVERITY_ERROR, text)
         return gcs
 
     return factory

@@ -4,6 +4,7 @@
 
     .venv/bin/python scripts/bench_gcs_load.py                  # 20 s of sim time per phase
     .venv/bin/python scripts/bench_gcs_load.py --phase-s 5 --json
+    .venv/bin/python scripts/bench_gcs_load.py --poll-cost             # the link layer alone, ~20 s
 
 Phases (the same flight, one after the other, each ``--phase-s`` seconds of sim time):
 
@@ -27,6 +28,10 @@ flood's bytes per second the flooding socket accepted ("offered": TCP buffers ta
 before flow control holds the sender back); the answers per second the flooding link got
 (PARAM_VALUEs to its PARAM_REQUEST_READs: what the vehicle actually took in). Ratios against
 ``unloaded`` close the table. The figures mean something only on a quiet machine: run it once.
+
+``--poll-cost`` measures the link layer alone instead (no flight): the wall time of one
+``GcsServer.poll`` (what the 400 Hz loop pays per step while a link is busy) with 10 TCP
+clients, without a flood and under each flood with the budget at 32768, 8192 and 0 B/s.
 """
 
 from __future__ import annotations
@@ -168,6 +173,54 @@ def run(run_dir: str, phase_s: float, flood_rate: float, seed: int, unbudgeted: 
     return {"phases": phases, "crashed": status.get("crashed"), "resends": status.get("resends")}
 
 
+def poll_cost(budget_bytes_s: int, kind: str | None, seconds: float = 3.0) -> dict:
+    """The link layer alone: one ``GcsServer`` (real sockets, no vehicle behind it) polled
+    every 2.5 ms of wall time as the 400 Hz loop does while a link is busy, with 10 TCP
+    clients and ``kind`` ("valid", "garbage" or None) flooding on one of them at 10 000 frames/s;
+    ``XC_GCS_RX_BPS`` = ``budget_bytes_s``. Returns the cost of one poll (ms)."""
+    import threading
+
+    from autopilot.mavlink.gcs import GcsServer
+    from autopilot.mavlink.mission import MissionStore
+    from autopilot.mavlink.params import standard_registry
+    from autopilot.vehicle_api import VehicleStatus
+
+    reg = standard_registry(201)
+    reg.set("XC_GCS_RX_BPS", budget_bytes_s)
+    srv = GcsServer(200, object(), reg, MissionStore(), None, extra_urls=["tcpin:127.0.0.1:0"],
+                    default_links=False)  # (no commands are sent: the vehicle is never called)
+    st, t = VehicleStatus(), 0.0
+    got: list[LoadClients] = []
+    th = threading.Thread(target=lambda: got.append(LoadClients(srv.links.servers[0].address[1], 10, [], 201)))
+    th.start()
+    while th.is_alive():  # accept while they connect (listen backlog)
+        srv.poll(t, st)
+        t += 0.0025
+        time.sleep(0.002)
+    load = got[0]
+    flood = Flooder.tcp(load.tcp[0], 10_000, kind, 201) if kind else None
+    times = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        a = time.perf_counter()
+        srv.poll(t, st)
+        dt = time.perf_counter() - a
+        times.append(dt)
+        t += 0.0025
+        time.sleep(max(0.0, 0.0025 - dt))
+    rx = max(lk.rx_bytes for lk in srv.links.links)
+    if flood is not None:
+        flood.stop()
+    load.close()
+    srv.close()
+    times.sort()
+    n = len(times)
+    return {"budget_bytes_s": budget_bytes_s, "flood": kind, "polls": n,
+            "mean_ms": round(sum(times) / n * 1e3, 3), "p50_ms": round(times[n // 2] * 1e3, 3),
+            "p99_ms": round(times[min(n - 1, int(0.99 * n))] * 1e3, 3), "max_ms": round(times[-1] * 1e3, 2),
+            "flood_link_read_bytes_s": round(rx / seconds)}
+
+
 def _row(p: dict) -> str:
     lat = p["lateness"]
     return (f"{p['phase']:>26} {lat.get('p50_ms', float('nan')):8.3f} {lat.get('p99_ms', float('nan')):8.3f} "
@@ -186,9 +239,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-unbudgeted", action="store_true", help="no phases with XC_GCS_RX_BPS 0")
     ap.add_argument("--run-dir", help="where the run's logs go (default: a temporary directory)")
     ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    ap.add_argument("--poll-cost", action="store_true",
+                    help="instead of the flight: the cost of one GcsServer.poll under each flood (about 20 s)")
     args = ap.parse_args(argv)
     machine = machine_info()
     m = machine
+    if args.poll_cost:
+        print(f"machine: {m['cpu_model']}, {m['cores_usable']} cores usable, load {m['loadavg_start']}, "
+              f"{m['date_utc']}")
+        print("GcsServer.poll alone (10 TCP clients, one flooding 10 000 frames/s), polled every 2.5 ms:")
+        rows = []
+        for budget, kind in ((32768, None), (32768, "valid"), (0, "valid"), (8192, "valid"),
+                             (32768, "garbage"), (0, "garbage")):
+            r = poll_cost(budget, kind)
+            rows.append(r)
+            print(f"  XC_GCS_RX_BPS {budget:>6}, flood {kind or '-':>7}: {r['polls']:4d} polls in 3 s, mean "
+                  f"{r['mean_ms']:.3f} ms, p50 {r['p50_ms']:.3f}, p99 {r['p99_ms']:.3f}, max {r['max_ms']:.2f} ms; "
+                  f"flood link read {r['flood_link_read_bytes_s'] / 1e3:.1f} kB/s", flush=True)
+        if args.json:
+            print(json.dumps({"machine": machine, "poll_cost": rows}))
+        return 0
     print(f"GCS load vs the 400 Hz loop: {HOVER_ALT_M:g} m hover at --speedup 1, {args.phase_s:g} s of sim "
           f"time per phase, flood {args.flood_rate:g} frames/s, seed {args.seed}")
     print(f"machine: {m['cpu_model']}, {m['cores_usable']} cores usable, load {m['loadavg_start']}, {m['date_utc']}")

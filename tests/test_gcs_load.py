@@ -98,6 +98,20 @@ def test_input_budget_tcp_flow_control_and_udp_drops():
         assert 7900 <= udp_link.rx_bytes <= 8200, udp_link.rx_bytes
         assert udp_link.rx_dropped == 400 - udp_link.rx_bytes // 100
         assert isinstance(udp_link, UdpLink) and udp_link.counters()["rx_dropped"] == udp_link.rx_dropped
+        # the operators are told, at a bounded rate: one STATUSTEXT naming the worst link
+        mgr.flush(20.0)  # (the udpin link answers our udp socket, its last sender)
+        mgr.flush(21.0)  # within BUDGET_REPORT_S: no second report
+        udp.settimeout(1.0)
+        texts = []
+        parser = mavlink2.MAVLink(None)
+        try:
+            while True:
+                texts += [m.text for m in parser.parse_buffer(udp.recv(65536)) or []
+                          if m.get_type() == "STATUSTEXT"]
+        except OSError:
+            pass
+        assert len(texts) == 1 and texts[0] in (f"Link {lk.name} over its input budget"
+                                                for lk in (udp_link, flood_link)), texts
     finally:
         for s in (flood, other, udp):
             s.close()
@@ -155,6 +169,7 @@ def test_vehicle_hovers_and_answers_under_gcs_load(tmp_path):
         d = pos[sel] - ref
         horiz, vert = np.hypot(d[:, 0], d[:, 1]).max(), np.abs(d[:, 2]).max()
         assert horiz < 1.5 and vert < 0.5, (horiz, vert)
+        assert any("over its input budget" in t for t in v.statustexts()), v.statustexts()[-10:]
         assert not v.sitl_status()["crashed"] and v.process.alive()
         assert v.armed()
     finally:

@@ -19,10 +19,13 @@ it), for the parameters, the mission (items 1..n; seq 0 is home) and the signing
   counted, and gone after the restart;
 * the killed autopilot leaves no process behind in its process group.
 
-The default test runs :data:`DEFAULT_KILLS` cycles (a restart costs about 1.5 s of the
-autopilot's own start-up: controller and observer design); ``--runslow`` runs
-:data:`SLOW_KILLS`. The figures (kills, kills that hit a write, acknowledgements outstanding at
-the kill) are printed.
+The default test runs :data:`DEFAULT_KILLS` cycles (a restart costs the autopilot's own
+start-up, about 1.2 s on a quiet machine and 5-10 s on a loaded one: controller and observer
+design, the identification worker); ``--runslow`` runs :data:`SLOW_KILLS` (24 min at load
+13-20). The figures (kills, kills that hit a write, acknowledgements outstanding at the kill)
+are printed. Random kills of the whole autopilot rarely land inside a write (5 of 200), so
+``test_persist_kill9_during_writes`` also kills, 200 times, a process that does nothing but
+atomic writes (about half of those kills interrupt a write).
 """
 
 from __future__ import annotations

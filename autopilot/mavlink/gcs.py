@@ -97,6 +97,7 @@ class GcsServer:
         self._last_gcs_heartbeat_s: float | None = None
         self._last_now: float | None = None
         self._home_key: tuple | None = None
+        self._home_raw: tuple | None = None  # the unrounded home of the last poll (skips the rounding)
         self._mode_seen: str | None = None
         self._mission_seq_seen: int | None = None
         self._closed = False
@@ -285,8 +286,13 @@ class GcsServer:
 
     # -- outgoing ---------------------------------------------------------------------------
     def _events(self, status: VehicleStatus, now: float) -> None:
-        key = (bool(status.home_set), round(status.home_lat_deg, 7),
-               round(status.home_lon_deg, 7), round(status.home_alt_m, 2))
+        raw = (status.home_set, status.home_lat_deg, status.home_lon_deg, status.home_alt_m)
+        if raw != self._home_raw:  # (the same raw home rounds to the same key)
+            self._home_raw = raw
+            key = (bool(status.home_set), round(status.home_lat_deg, 7),
+                   round(status.home_lon_deg, 7), round(status.home_alt_m, 2))
+        else:
+            key = self._home_key
         if key != self._home_key:
             self._home_key = key
             if status.home_set:

@@ -36,7 +36,9 @@ A TCP link over its budget is simply not read: the bytes wait in the kernel and 
 control slows the sender down; nothing is lost (``rx_throttled`` counts those polls). A UDP
 link over its budget has the excess datagrams read and discarded (``rx_dropped``, at most
 :data:`MAX_DROPS_PER_POLL` per poll), so what it sends after the flood is not queued behind
-stale data. Each link has its own budget, so a flood on one link does not slow the others.
+stale data. The link that went most over its budget is named in a STATUSTEXT warning ``Link X
+over its input budget`` on every link, at most every :data:`BUDGET_REPORT_S` of sim time.
+Each link has its own budget, so a flood on one link does not slow the others.
 The bucket refills with the longer of the wall time and the sim time since the link's last
 read: at real time (``--speedup 1``, where lateness matters) that is wall time, the CPU's
 clock; a lockstep vehicle running faster than real time gets its budget per sim second, so a
@@ -77,6 +79,8 @@ RX_BURST_BYTES = 8192
 MAX_DROPS_PER_POLL = 256
 #: kernel receive buffer of an accepted TCP client (SO_RCVBUF; see TcpLink)
 TCP_RCVBUF_BYTES = 65536
+#: at most one STATUSTEXT "Link X over its input budget" per this much sim time (s)
+BUDGET_REPORT_S = 5.0
 
 
 def default_urls(instance: int, host: str = LOOPBACK) -> list[str]:
@@ -555,6 +559,8 @@ class LinkManager:
         self.signing: Any = None
         #: optional sitl.logcap.LogCap of log_dir, checked at tlog flushes (open tlogs kept)
         self.log_cap: Any = None
+        self._budget_seen: dict[int, int] = {}  # id(link) -> rx_throttled + rx_dropped reported
+        self._last_budget_report_s: float | None = None
 
     # -- set-up ---------------------------------------------------------------------------
     def add_url(self, url: str) -> TcpServer | UdpLink:
@@ -710,6 +716,7 @@ class LinkManager:
         for lk in self._links:
             if lk.closed:
                 self._rx_tokens.pop(id(lk), None)
+                self._budget_seen.pop(id(lk), None)
                 if self.on_close is not None:
                     self.on_close(lk)
             else:
@@ -733,6 +740,7 @@ class LinkManager:
         if self.signing is not None:
             for severity, text in self.signing.tick(now_s):
                 self.broadcast(mavlink2.MAVLink_statustext_message(severity, text.encode()[:50]), now_s)
+        self._report_budget(now_s)
         for lk in self._links:
             if lk.wants_write():
                 lk.flush()
@@ -747,6 +755,28 @@ class LinkManager:
                 cap.keep = {str(lk.tlog.path.resolve()) for lk in self._links if lk.tlog is not None}
                 cap.check(now_s)
         self._reap()
+
+    def _report_budget(self, now_s: float) -> None:
+        """A STATUSTEXT (warning, every link) naming the link that went most over its input
+        budget since the last report, at most every BUDGET_REPORT_S of sim time."""
+        last = self._last_budget_report_s
+        if last is not None and 0.0 <= now_s - last < BUDGET_REPORT_S:
+            return
+        worst: tuple[Link, int] | None = None
+        for lk in self._links:
+            n = lk.rx_throttled + lk.rx_dropped
+            new = n - self._budget_seen.get(id(lk), 0)
+            self._budget_seen[id(lk)] = n
+            if new > 0 and (worst is None or new > worst[1]):
+                worst = (lk, new)
+        if worst is None:
+            return
+        self._last_budget_report_s = now_s
+        lk = worst[0]
+        log.warning("link %s over its input budget: %d throttled polls, %d dropped datagrams in all",
+                    lk.name, lk.rx_throttled, lk.rx_dropped)
+        text = f"Link {lk.name} over its input budget"
+        self.broadcast(mavlink2.MAVLink_statustext_message(4, text.encode()[:50]), now_s)  # WARNING
 
     def close(self) -> None:
         for lk in self._links:

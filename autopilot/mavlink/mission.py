@@ -959,9 +959,19 @@ class MissionStorage:
             results[t] = res
         return results
 
-    def attach(self, store: MissionStore) -> Callable[[], None]:
-        """Save the changed list after every commit; returns the detach function."""
-        return store.add_listener(lambda change: self.save(store, change.mission_type))
+    def attach(self, store: MissionStore,
+               on_error: Callable[[str], None] | None = None) -> Callable[[], None]:
+        """Save the changed list after every commit; returns the detach function. A save that
+        fails keeps the list in memory, logs an error and calls ``on_error(text)``."""
+        def save(change) -> None:
+            try:
+                self.save(store, change.mission_type)
+            except OSError as exc:
+                text = f"Mission save failed: {exc.strerror or exc}"
+                log.error("%s (%s)", text, self.path(change.mission_type))
+                if on_error is not None:
+                    on_error(text)
+        return store.add_listener(save)
 
 
 def _items_from_file(data: Any, mission_type: int) -> list[MissionItem]:

@@ -546,9 +546,20 @@ class ParamFile:
                 log.warning("parameter file %s: %s; default kept", self.path, err)
         return report
 
-    def attach(self, registry: ParamRegistry) -> Callable[[], None]:
-        """Save after every change (parameter sets are rare); returns the detach function."""
-        return registry.add_listener(lambda _change: self.save(registry))
+    def attach(self, registry: ParamRegistry,
+               on_error: Callable[[str], None] | None = None) -> Callable[[], None]:
+        """Save after every change (parameter sets are rare); returns the detach function.
+        A save that fails (disk full, state directory gone) keeps the value in memory, logs an
+        error and calls ``on_error(text)`` so the ground station is told it was not saved."""
+        def save(_change) -> None:
+            try:
+                self.save(registry)
+            except OSError as exc:
+                text = f"Param save failed: {exc.strerror or exc}"
+                log.error("%s (%s)", text, self.path)
+                if on_error is not None:
+                    on_error(text)
+        return registry.add_listener(save)
 
 
 def _check_param_file(data: Any) -> str | None:

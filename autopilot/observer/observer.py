@@ -127,14 +127,18 @@ class RotorStateObserver:
             y_trim = np.ascontiguousarray(y_trim, dtype=float)
         self._A, self._B, self._C1, self._L = a_d, b_d, c1, gain
         self._x_trim, self._d_trim, self._y_trim = x_trim, d_trim, y_trim
+        # the trims as Python floats for _set_estimate (the same doubles, no numpy scalars per step)
+        self._trim_f = (float(x_trim[I_A1]), float(x_trim[I_B1])) + tuple(float(v) for v in d_trim[:4])
 
     def _set_estimate(self) -> None:
         e = self.est
-        e.a1_rad = float(self._x_trim[I_A1] + self._x[I_A1])
-        e.b1_rad = float(self._x_trim[I_B1] + self._x[I_B1])
+        a1, b1, d0, d1, d2, d3 = self._trim_f
+        x = self._x.tolist()
+        e.a1_rad = a1 + x[I_A1]
+        e.b1_rad = b1 + x[I_B1]
         e.speed_m_s = self._speed
-        bp, x, d = e.blade_pitch_rad, self._x, self._d_trim
-        bp[0], bp[1], bp[2], bp[3] = x[11] + d[0], x[14] + d[1], x[17] + d[2], x[20] + d[3]
+        bp = e.blade_pitch_rad
+        bp[0], bp[1], bp[2], bp[3] = x[11] + d0, x[14] + d1, x[17] + d2, x[20] + d3
 
     def update(self, gyro_body_rad_s: Sequence[float], accel_body_m_s2: Sequence[float],
                delta_cmd_rad: Sequence[float], airspeed_m_s: float, dt_s: float,
@@ -160,9 +164,9 @@ class RotorStateObserver:
         else:
             y[8], y[9], y[10] = vel_body_m_s[0], vel_body_m_s[1], vel_body_m_s[2]
         du = self._du
-        d = self._d_trim
-        du[0], du[1], du[2], du[3] = (delta_cmd_rad[0] - d[0], delta_cmd_rad[1] - d[1],
-                                      delta_cmd_rad[2] - d[2], delta_cmd_rad[3] - d[3])
+        _, _, d0, d1, d2, d3 = self._trim_f
+        du[0], du[1], du[2], du[3] = (delta_cmd_rad[0] - d0, delta_cmd_rad[1] - d1,
+                                      delta_cmd_rad[2] - d2, delta_cmd_rad[3] - d3)
         step = self._obs_step
         if step is not None:
             if not step(self._A, self._B, self._C1, self._L, self._x, self._xp, self._nu, y,

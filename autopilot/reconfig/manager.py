@@ -60,10 +60,13 @@ MODE_NAMES = {0: "fixed gains", 1: "LQR redesign", 2: "NN-RFC"}
 AVAILABLE_MODES = (0, 1)
 #: flight modes the automatic excitation may run in (a hover; never AUTO legs, RTL, LAND)
 EXCITE_MODES = ("GUIDED", "LOITER", "POSHOLD", "BRAKE", "ALT_HOLD")
+_EXCITE_OFF = ExcitationConfig(0)  # policy 1 outside mode 1 (one object: no per-step dataclass)
 
 
 class Reconfigurator:
     """See module docstring. ``weights``: callable returning the LQR weights in force."""
+
+    _excite_applied: ExcitationConfig | None = None  # the config last given to self.excite
 
     def __init__(self, nominal: DesignModel, weights: Callable[[], LqrWeights],
                  speeds: Sequence[float] = DEFAULT_SPEEDS, gate: GateConfig | None = None,
@@ -312,8 +315,10 @@ class Reconfigurator:
         fl = proc.flight
         cfg = self._excitation_config(fl.p)
         if cfg.policy == 1 and self.mode != 1:
-            cfg = ExcitationConfig(0)
-        self.excite.configure(cfg)
+            cfg = _EXCITE_OFF
+        if cfg is not self._excite_applied:  # once per config object (configure() ignores an equal one)
+            self._excite_applied = cfg
+            self.excite.configure(cfg)
         if cfg.policy == 0 and not self.excite.active:
             return
         nav = fl.nav
