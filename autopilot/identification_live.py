@@ -402,6 +402,7 @@ class EstimationHook:
         self.worker = worker
         self.live: LiveIdentification | None = None
         self._live_key = None
+        self._live_raw: tuple | None = None  # the XC_ID_* values of the last check (as given)
         self._delta_prev: list[float] | None = None
         self._row = np.zeros(N_IN)
         self.next_publish_t = 0.0
@@ -425,7 +426,11 @@ class EstimationHook:
 
     def _ensure_live(self) -> LiveIdentification | None:
         fp = self.fp
-        key = (int(fp.id_enable), int(fp.id_method), int(fp.id_window))
+        raw = (fp.id_enable, fp.id_method, fp.id_window)
+        if raw == self._live_raw:  # called every step: the same values give the same key
+            return self.live
+        key = (int(raw[0]), int(raw[1]), int(raw[2]))
+        self._live_raw = raw
         if key == self._live_key:
             return self.live
         if self.live is not None:

@@ -9,8 +9,9 @@ if [ ! -x "$root/.venv/bin/python" ]; then
     "$py" -m venv "$root/.venv"
 fi
 # the stamp covers what the install builds from: the project file, setup.py and the C sources
-# of the compiled physics fast path (an edited .c file is rebuilt by the next bootstrap)
-hash="$(cd "$root" && { cat pyproject.toml setup.py sitl/model/*.c 2>/dev/null || true; } | sha1sum | cut -c1-12)"
+# of every compiled fast path (an edited .c file is rebuilt by the next bootstrap)
+hash="$(cd "$root" && { cat pyproject.toml setup.py $(find sitl autopilot -name '*.c' | sort) 2>/dev/null || true; } \
+    | sha1sum | cut -c1-12)"
 stamp="$root/.venv/.installed-$hash"
 if [ ! -f "$stamp" ]; then
     echo "bootstrap: installing the project into .venv" >&2
