@@ -7,4 +7,9 @@ bash "$root/scripts/bootstrap.sh"
 cd "$root"
 .venv/bin/python -m ruff check sitl autopilot groundstation tests scripts
 .venv/bin/python scripts/gen_param_doc.py --check
-exec .venv/bin/python -m pytest "$@"
+# Two worker processes (pytest-xdist) by default: most process tests are a lockstep SITL +
+# autopilot pair, serial by nature, so two of them at once fill a 2-core machine. Every test
+# picks free instance numbers and ports through the harness' lock file, so workers never share
+# one. XCELL_TEST_WORKERS=0 runs in one process; a later `-n K` argument overrides it.
+workers="${XCELL_TEST_WORKERS:-2}"
+exec .venv/bin/python -m pytest -n "$workers" "$@"
