@@ -155,7 +155,7 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
         raise TimeoutError(f"instance {instance}: no go")
     send(hello, addr)
     sock.setblocking(False)  # polled below; select() does the blocking waits
-    last = -1
+    last = newest = -1
     t_first = t_last = None
     deadline = time.monotonic() + timeout_s
     answered = 0
@@ -197,7 +197,9 @@ def echo_client(instance: int, n_steps: int, profile: str, result=None, ready=No
                         mark_at.discard(k)
                         marked.append((k, probe()))
                     send(frames[k], addr)
-                    answered += 1
+                    if k > newest:  # a step the SITL resent (its answer late under load) counts once
+                        answered += 1
+                        newest = k
                     last = k
         t_last = time.perf_counter()
         # the SITL ends the run (its --duration) after this answer; drain until it is quiet

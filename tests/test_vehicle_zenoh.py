@@ -148,7 +148,8 @@ def test_zenoh_connect_mavlink_state_and_liveliness(tmp_path):
         t_nav = g.sim_s()
         g.wait(lambda: g.states[-1]["t_s"] >= t_nav + 3.0, "3 s of sim time of states")
         with g.lock:
-            window = [s for s in g.states if s["t_s"] >= t_nav]
+            # the states of exactly 3 s of sim time (the vehicle may run further before the wait sees it)
+            window = [s for s in g.states if t_nav <= s["t_s"] <= t_nav + 3.0 + 1e-6]
         dts = [b["t_s"] - a["t_s"] for a, b in zip(window, window[1:])]
         assert all(0.0999 <= dt <= 0.1101 for dt in dts), dts
         assert 27 <= len(window) <= 32
