@@ -84,8 +84,9 @@ def bench_push(seconds: float) -> dict:
     try:
         for k in range(n):
             due = start + k * 0.0025
-            if due > pc():
-                time.sleep(due - pc())
+            wait_s = due - pc()
+            if wait_s > 0.0:
+                time.sleep(wait_s)
             t0 = pc()
             live.push(k * 0.0025, rows[k])
             live.poll(k * 0.0025)
