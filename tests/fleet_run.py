@@ -13,6 +13,8 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -151,6 +153,49 @@ def children_of(pid: int) -> list[int]:
             out.append(c)
             todo.append(c)
     return out
+
+
+def pids_below(fleet_pid: int, module: bytes) -> dict[int, int]:
+    """instance -> pid of each process running ``python -m <module> --instance N`` below
+    ``fleet_pid`` (e.g. ``b"autopilot.cli.vehicle"``, ``b"autopilot.cli.autopilot"``)."""
+    out = {}
+    for pid in children_of(fleet_pid):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if module in argv and b"--instance" in argv:
+            out[int(argv[argv.index(b"--instance") + 1])] = pid
+    return out
+
+
+def fly_watching(argv: list[str], on_line: Callable[[str, int], None], timeout_s: float,
+                 cleanup: Callable[[], None] | None = None) -> tuple[int, str]:
+    """Run the ``xcell-fleet`` command ``argv`` and call ``on_line(line, fleet_pid)`` for every
+    line it prints, as it prints it (a test acts on the progress: kills or stops a vehicle);
+    ``cleanup`` runs after the fleet ended or was killed at ``timeout_s``. Returns (exit code,
+    the whole output)."""
+    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, bufsize=1)
+    lines: list[str] = []
+
+    def reader() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            on_line(line, proc.pid)
+
+    t = threading.Thread(target=reader, daemon=True)
+    t.start()
+    try:
+        rc = proc.wait(timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if cleanup is not None:
+            cleanup()
+    t.join(10)
+    return rc, "".join(lines)
 
 
 def skip_unless_runslow(config) -> None:

@@ -6,28 +6,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import threading
 import time
 
 import pytest
 
 from groundstation.report import comparable
-from tests.fleet_run import ROOT, SHORT_MISSION, children_of, fleet_argv, vehicle_errors
-
-
-def _vehicle_pids(fleet_pid: int) -> dict[int, int]:
-    """instance -> pid of each ``xcell-vehicle`` below the fleet process."""
-    out = {}
-    for pid in children_of(fleet_pid):
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"autopilot.cli.vehicle" in argv and b"--instance" in argv:
-            out[int(argv[argv.index(b"--instance") + 1])] = pid
-    return out
-
+from tests.fleet_run import ROOT, SHORT_MISSION, children_of, fleet_argv, fly_watching, pids_below, vehicle_errors
 
 #: the kill test's mission: S-H1's field and first two steps (groundstation/missions/
 #: s_h1_line_to_triangle_moving.toml), shorter - line abreast at 8 m, then the line flies 15 m
@@ -65,29 +49,16 @@ def test_vehicle_killed_mid_formation_is_reported_lost_and_the_others_finish(tmp
     mission = tmp_path / "loss.toml"
     mission.write_text(LOSS_MISSION)
     argv = fleet_argv(mission, tmp_path, "zenoh")
-    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)
-    lines: list[str] = []
     killed: dict[str, int] = {}
 
-    def reader():
-        for line in proc.stdout:
-            lines.append(line)
-            if "step_reached step=0" in line and not killed:
-                pids = _vehicle_pids(proc.pid)
-                inst = max(pids)
-                os.killpg(pids[inst], signal.SIGKILL)
-                killed["sysid"] = inst + 1
+    def on_line(line: str, fleet_pid: int) -> None:
+        if "step_reached step=0" in line and not killed:
+            pids = pids_below(fleet_pid, b"autopilot.cli.vehicle")
+            inst = max(pids)
+            os.killpg(pids[inst], signal.SIGKILL)
+            killed["sysid"] = inst + 1
 
-    t = threading.Thread(target=reader, daemon=True)
-    t.start()
-    try:
-        rc = proc.wait(1500)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    t.join(10)
-    out = "".join(lines)
+    rc, out = fly_watching(argv, on_line, 1500)
     assert killed, f"the first step was never reached:\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
     import json
 

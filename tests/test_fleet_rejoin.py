@@ -19,15 +19,13 @@ import json
 import os
 import re
 import signal
-import subprocess
-import threading
 
 import numpy as np
 import pytest
 
 from groundstation.report import truth_track_fleet
 from sitl.common.geodesy import LocalFrame
-from tests.fleet_run import ROOT, children_of, fleet_argv, vehicle_errors
+from tests.fleet_run import fleet_argv, fly_watching, pids_below, vehicle_errors
 
 LOSS_TIMEOUT_WALL_S = 3.0
 #: the frozen autopilot gets SIGCONT at the first progress line this much sim time after its loss
@@ -57,16 +55,7 @@ leader_speed = 1.5
 
 def _autopilot_pids(fleet_pid: int) -> dict[int, int]:
     """sysid -> pid of each ``xcell-autopilot`` process below the fleet process."""
-    out = {}
-    for pid in children_of(fleet_pid):
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"autopilot.cli.autopilot" in argv and b"--instance" in argv:
-            out[int(argv[argv.index(b"--instance") + 1]) + 1] = pid
-    return out
+    return {inst + 1: pid for inst, pid in pids_below(fleet_pid, b"autopilot.cli.autopilot").items()}
 
 
 @pytest.mark.parametrize("transport", ["udp", pytest.param("zenoh", marks=pytest.mark.slow)])
@@ -80,41 +69,30 @@ def fly_and_check(tmp_path, transport: str, away_s: float = AWAY_AFTER_LOSS_S) -
     mission.write_text(MISSION)
     argv = fleet_argv(mission, tmp_path, transport, count=2, extra=["--loss-timeout", f"{LOSS_TIMEOUT_WALL_S:g}",
                                                                      "--max-mission-s", "120"])
-    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)
-    lines: list[str] = []
     frozen: dict[str, float] = {}
     resumed: list[float] = []  # fleet sim time of the SIGCONT
 
-    def reader():
-        for line in proc.stdout:
-            lines.append(line)
-            if "phase mission" in line and not frozen:
-                pids = _autopilot_pids(proc.pid)
-                sysid = max(pids)
-                os.kill(pids[sysid], signal.SIGSTOP)
-                frozen.update(sysid=sysid, pid=pids[sysid])
-            elif frozen and "t_lost" not in frozen and f"vehicle {frozen['sysid']} LOST" in line:
-                frozen["t_lost"] = float(SIM_TIME.match(line).group(1))
-            elif "t_lost" in frozen and not resumed and (m := SIM_TIME.match(line)) and \
-                    float(m.group(1)) >= frozen["t_lost"] + away_s:
-                os.kill(frozen["pid"], signal.SIGCONT)
-                resumed.append(float(m.group(1)))
+    def on_line(line: str, fleet_pid: int) -> None:
+        if "phase mission" in line and not frozen:
+            pids = _autopilot_pids(fleet_pid)
+            sysid = max(pids)
+            os.kill(pids[sysid], signal.SIGSTOP)
+            frozen.update(sysid=sysid, pid=pids[sysid])
+        elif frozen and "t_lost" not in frozen and f"vehicle {frozen['sysid']} LOST" in line:
+            frozen["t_lost"] = float(SIM_TIME.match(line).group(1))
+        elif "t_lost" in frozen and not resumed and (m := SIM_TIME.match(line)) and \
+                float(m.group(1)) >= frozen["t_lost"] + away_s:
+            os.kill(frozen["pid"], signal.SIGCONT)
+            resumed.append(float(m.group(1)))
 
-    t = threading.Thread(target=reader, daemon=True)
-    t.start()
-    try:
-        rc = proc.wait(900)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    def wake_the_frozen() -> None:
         if "pid" in frozen:
             try:
                 os.kill(frozen["pid"], signal.SIGCONT)
             except ProcessLookupError:
                 pass
-    t.join(10)
-    out = "".join(lines)
+
+    rc, out = fly_watching(argv, on_line, 900, cleanup=wake_the_frozen)
     assert frozen, f"the mission never started:\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
     assert resumed, f"the frozen vehicle was never reported lost:\n{out[-3000:]}"
     sid = int(frozen["sysid"])
@@ -184,29 +162,16 @@ def test_crashed_autopilot_restarted_by_its_vehicle_flies_its_slot_again(tmp_pat
     mission.write_text(MISSION)
     argv = fleet_argv(mission, tmp_path, "udp", count=2, extra=["--loss-timeout", f"{LOSS_TIMEOUT_WALL_S:g}",
                                                                  "--max-mission-s", "120"])
-    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)
-    lines: list[str] = []
     killed: dict[str, int] = {}
 
-    def reader():
-        for line in proc.stdout:
-            lines.append(line)
-            if "phase mission" in line and not killed:
-                pids = _autopilot_pids(proc.pid)
-                sysid = max(pids)
-                os.kill(pids[sysid], signal.SIGKILL)
-                killed["sysid"] = sysid
+    def on_line(line: str, fleet_pid: int) -> None:
+        if "phase mission" in line and not killed:
+            pids = _autopilot_pids(fleet_pid)
+            sysid = max(pids)
+            os.kill(pids[sysid], signal.SIGKILL)
+            killed["sysid"] = sysid
 
-    t = threading.Thread(target=reader, daemon=True)
-    t.start()
-    try:
-        rc = proc.wait(900)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    t.join(10)
-    out = "".join(lines)
+    rc, out = fly_watching(argv, on_line, 900)
     assert killed, f"the mission never started:\n{out[-3000:]}\n{vehicle_errors(tmp_path)}"
     sid = killed["sysid"]
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
