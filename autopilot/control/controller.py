@@ -14,11 +14,12 @@ open-loop rotor-state estimate until the rotor-state observer replaces it.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from sitl.common.fastpath import PURE_PYTHON_ENV, choose_backend  # noqa: F401 (re-exported)
 
 from .design import GainPoint
 
@@ -26,10 +27,6 @@ try:
     from . import _control_c
 except ImportError:  # not built (no compiler at install time): the Python reference runs
     _control_c = None
-
-#: ``XCELL_PURE_PYTHON=1`` (the switch of the compiled airframe too): new controllers run the
-#: Python reference
-PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
 
 
 @dataclass(frozen=True)
@@ -67,12 +64,7 @@ class Controller:
         same doubles; ValueError when not built), ``"python"`` :meth:`update`'s reference
         arithmetic, ``"auto"`` (default) the compiled step when built and
         ``XCELL_PURE_PYTHON`` is not set."""
-        if backend == "auto":
-            backend = "c" if _control_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
-        if backend not in ("c", "python"):
-            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
-        if backend == "c" and _control_c is None:
-            raise ValueError("backend 'c': the extension autopilot.control._control_c is not built")
+        backend = choose_backend(backend, _control_c, "autopilot.control._control_c")
         #: the implementation of the step, "c" or "python"
         self.backend = backend
         self._lqr_step = _control_c.lqr_step if backend == "c" else None

@@ -74,13 +74,13 @@ covariance updates in C; everything else, and the reference of those, is the Pyt
 from __future__ import annotations
 
 import math
-import os
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.common.fastpath import PURE_PYTHON_ENV, choose_backend  # noqa: F401 (re-exported)
 from sitl.common.frames import euler_to_quaternion, quaternion_to_euler
 
 from .config import NavConfig
@@ -90,11 +90,6 @@ try:
     from . import _ekf_c
 except ImportError:  # not built (no compiler at install time): the Python reference runs
     _ekf_c = None
-
-#: ``XCELL_PURE_PYTHON=1`` (the switch of the compiled airframe too) makes every new filter run
-#: the Python reference (read when a filter is built)
-PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
-
 
 def compiled_kernels_available() -> bool:
     """True if the compiled kernels (:mod:`autopilot.navigation._ekf_c`) are importable."""
@@ -316,12 +311,7 @@ class NavFilter:
         tests/test_navigation_fast.py)."""
         cfg = config if config is not None else NavConfig()
         self.config = cfg
-        if backend == "auto":
-            backend = "c" if _ekf_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
-        if backend not in ("c", "python"):
-            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
-        if backend == "c" and _ekf_c is None:
-            raise ValueError("backend 'c': the extension autopilot.navigation._ekf_c is not built")
+        backend = choose_backend(backend, _ekf_c, "autopilot.navigation._ekf_c")
         #: the implementation in use, "c" or "python"
         self.backend = backend
         self._k = _ekf_c if backend == "c" else None

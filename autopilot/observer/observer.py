@@ -17,11 +17,12 @@ preallocated arrays.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from sitl.common.fastpath import PURE_PYTHON_ENV, choose_backend  # noqa: F401 (re-exported)
 
 from .models import I_A1, I_B1, N_X, N_Y
 from .schedule import ObserverSchedule, interpolate
@@ -30,10 +31,6 @@ try:
     from . import _observer_c
 except ImportError:  # not built (no compiler at install time): the Python reference runs
     _observer_c = None
-
-#: ``XCELL_PURE_PYTHON=1`` (the switch of every compiled path): new observers run the Python
-#: reference
-PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
 
 #: servo position-state indices (lon, lat, col, ped) in the observer state
 _SERVO_Z = (10, 13, 16, 19)
@@ -66,12 +63,7 @@ class RotorStateObserver:
         ``"auto"`` (default) the compiled step when built and ``XCELL_PURE_PYTHON`` is not
         set. The matrix products sum in another order than numpy's BLAS: agreement to
         rounding (tests/test_observer_fast.py)."""
-        if backend == "auto":
-            backend = "c" if _observer_c is not None and not os.environ.get(PURE_PYTHON_ENV) else "python"
-        if backend not in ("c", "python"):
-            raise ValueError(f"backend {backend!r}: 'auto', 'c' or 'python'")
-        if backend == "c" and _observer_c is None:
-            raise ValueError("backend 'c': the extension autopilot.observer._observer_c is not built")
+        backend = choose_backend(backend, _observer_c, "autopilot.observer._observer_c")
         #: the implementation of the step, "c" or "python"
         self.backend = backend
         self._obs_step = _observer_c.obs_step if backend == "c" else None

@@ -20,6 +20,8 @@ import functools
 import os
 from dataclasses import fields
 
+from sitl.common.fastpath import PURE_PYTHON_ENV, pure_python_forced
+
 from .faults import PhysicsFaults
 from .options import ModelOptions
 from .params import XCellParams, derived
@@ -32,7 +34,6 @@ except ImportError as exc:  # not built (no compiler at install time) or a stale
 else:
     _IMPORT_ERROR = ""
 
-PURE_PYTHON_ENV = "XCELL_PURE_PYTHON"
 
 
 class BackendUnavailableError(RuntimeError):
@@ -68,7 +69,7 @@ def extension_available() -> bool:
 def c_airframe_unavailable(p: XCellParams, o: ModelOptions, faults: PhysicsFaults,
                            contact=None) -> str | None:
     """Why the compiled airframe cannot stand in for the Python one here, or None if it can."""
-    if os.environ.get(PURE_PYTHON_ENV, "") not in ("", "0"):
+    if pure_python_forced():
         return f"{PURE_PYTHON_ENV}={os.environ[PURE_PYTHON_ENV]} forces the Python implementation"
     if _xcell_c is None:
         return _IMPORT_ERROR

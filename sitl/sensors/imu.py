@@ -21,11 +21,11 @@ The blocks are drawn by numpy either way, in the same order.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import scipy.linalg
 
+from sitl.common.fastpath import pure_python_forced
 from sitl.sensors._util import RngLike, as_generator
 from sitl.sensors.config import ImuConfig
 
@@ -146,7 +146,7 @@ class Imu:
 
         self._core = None
         if compiled is None:
-            compiled = _imu_c is not None and os.environ.get("XCELL_PURE_PYTHON", "") in ("", "0")
+            compiled = _imu_c is not None and not pure_python_forced()
         if compiled:
             if _imu_c is None:
                 raise RuntimeError("sitl.sensors._imu_c is not built (pip install -e . with a C compiler)")
